@@ -1,0 +1,58 @@
+//! Event-driven vs fixed-step integration of the reduced-order models.
+//!
+//! Both run the same 5 drive cycles from rest in the same process; the ratio
+//! of their times is the speed-up (the fixed-step one at dt = 1e-7 s, the
+//! step at which it agrees with the exact solution to 0.1 % in v̄).
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use piezostep::job::{stage_params, stepper_params};
+use piezostep::rom::reference::fixed_step;
+use piezostep::rom::stage::stage_system;
+use piezostep::rom::stepper::stepper_system;
+use piezostep::rom::{simulate, FrictionSystem};
+use piezostep::scene::load_scene;
+use std::hint::black_box;
+use std::path::Path;
+
+const CYCLES: usize = 5;
+
+fn system(name: &str) -> FrictionSystem {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(name);
+    let scene = load_scene(&path, &[]).expect("shipped scene");
+    match name {
+        "stage.toml" => stage_system(&stage_params(&scene).unwrap()),
+        _ => stepper_system(&stepper_params(&scene).unwrap()),
+    }
+}
+
+fn integrators(c: &mut Criterion) {
+    for name in ["tripod.toml", "stage.toml"] {
+        let sys = system(name);
+        let end = CYCLES as f64 * sys.period();
+        let mut group = c.benchmark_group(format!(
+            "rom_{}_cycles/{}",
+            CYCLES,
+            name.trim_end_matches(".toml")
+        ));
+        group.sample_size(10);
+        group.bench_function(BenchmarkId::new("event_driven", ""), |b| {
+            b.iter(|| {
+                black_box(
+                    simulate(black_box(&sys), 0.0, end, 0.0)
+                        .unwrap()
+                        .segments
+                        .len(),
+                )
+            })
+        });
+        group.bench_function(BenchmarkId::new("fixed_step_dt_1e-7", ""), |b| {
+            b.iter(|| black_box(fixed_step(black_box(&sys), CYCLES, 1e-7).position[CYCLES]))
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, integrators);
+criterion_main!(benches);

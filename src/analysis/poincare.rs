@@ -1,0 +1,168 @@
+//! Poincaré maps over one drive period (MODEL §5):
+//! `X = ẏ(τ) ↦ P[X] = ẏ(τ + T)`, their fixed point `X*` and the contraction
+//! factor `γ`, the smallest number with `|P[X] − X*| ≤ γ |X − X*|` on the
+//! sampled region. Shifted maps (several offsets `τ` in the period) give the
+//! slowest rate `γ*` over the whole period.
+
+use crate::rom::{Device, IntegrationError, Trajectory};
+use thiserror::Error;
+
+/// Why a map could not be analysed.
+#[derive(Debug, Error)]
+pub enum PoincareError {
+    /// The integrator failed.
+    #[error(transparent)]
+    Integration(#[from] IntegrationError),
+    /// `P[X] − X` does not change sign on the region.
+    #[error(
+        "no fixed point of the Poincaré map at offset {offset} s in the region [{lo}, {hi}] m/s"
+    )]
+    NoFixedPoint {
+        /// Offset τ, s.
+        offset: f64,
+        /// Region start, m/s.
+        lo: f64,
+        /// Region end, m/s.
+        hi: f64,
+    },
+}
+
+/// One sampled Poincaré map.
+#[derive(Clone, Debug)]
+pub struct PoincareMap {
+    /// Offset τ of the map's section within the period, s.
+    pub offset: f64,
+    /// Sampled `(X, P[X])`, m/s.
+    pub points: Vec<(f64, f64)>,
+    /// Fixed point `X*`, m/s.
+    pub fixed_point: f64,
+    /// Contraction factor γ on the sampled region.
+    pub contraction: f64,
+}
+
+/// `P[X]` at offset `tau`: one period from body velocity `x`. For
+/// voltage-driven tips the tip starts in the state `reference` has at `tau`.
+pub fn image(
+    device: &Device,
+    reference: Option<&Trajectory>,
+    tau: f64,
+    x: f64,
+) -> Result<f64, IntegrationError> {
+    let period = device.period();
+    let tr = device.simulate(tau, tau + period, x, reference)?;
+    Ok(tr.state(tau + period).v)
+}
+
+/// Sample the map at offset `tau` on `points` velocities spread evenly over
+/// `region`, locate its fixed point and its contraction factor.
+pub fn poincare_map(
+    device: &Device,
+    reference: Option<&Trajectory>,
+    tau: f64,
+    region: (f64, f64),
+    points: usize,
+) -> Result<PoincareMap, PoincareError> {
+    let (lo, hi) = region;
+    let xs: Vec<f64> = (0..points)
+        .map(|k| lo + (hi - lo) * k as f64 / (points - 1) as f64)
+        .collect();
+    let mut samples = Vec::with_capacity(points);
+    for &x in &xs {
+        samples.push((x, image(device, reference, tau, x)?));
+    }
+    let fixed_point = fixed_point(device, reference, tau, &samples)?;
+    let min_distance = 1e-9 * (hi - lo);
+    let contraction = samples
+        .iter()
+        .filter(|(x, _)| (x - fixed_point).abs() > min_distance)
+        .map(|(x, p)| (p - fixed_point).abs() / (x - fixed_point).abs())
+        .fold(0.0, f64::max);
+    Ok(PoincareMap {
+        offset: tau,
+        points: samples,
+        fixed_point,
+        contraction,
+    })
+}
+
+/// Root of `P[X] − X`, bracketed on the samples and refined by the Illinois
+/// method to 1e-14 of the bracket.
+fn fixed_point(
+    device: &Device,
+    reference: Option<&Trajectory>,
+    tau: f64,
+    samples: &[(f64, f64)],
+) -> Result<f64, PoincareError> {
+    let g = |&(x, p): &(f64, f64)| p - x;
+    let bracket = samples
+        .windows(2)
+        .find(|w| g(&w[0]) >= 0.0 && g(&w[1]) <= 0.0);
+    let Some(w) = bracket else {
+        return Err(PoincareError::NoFixedPoint {
+            offset: tau,
+            lo: samples[0].0,
+            hi: samples[samples.len() - 1].0,
+        });
+    };
+    let (mut a, mut ga) = (w[0].0, g(&w[0]));
+    let (mut b, mut gb) = (w[1].0, g(&w[1]));
+    if ga == 0.0 {
+        return Ok(a);
+    }
+    let tol = 1e-14 * (b - a).abs().max(a.abs().max(b.abs()) * 1e-2);
+    let mut side = 0i8;
+    for _ in 0..200 {
+        if gb == 0.0 || (b - a).abs() <= tol {
+            break;
+        }
+        let m = (a * gb - b * ga) / (gb - ga);
+        let m = if m > a && m < b { m } else { 0.5 * (a + b) };
+        let gm = image(device, reference, tau, m)? - m;
+        if gm > 0.0 {
+            a = m;
+            ga = gm;
+            if side == 1 {
+                gb *= 0.5;
+            }
+            side = 1;
+        } else {
+            b = m;
+            gb = gm;
+            if side == -1 {
+                ga *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    Ok(if gb == 0.0 {
+        b
+    } else {
+        (a * gb - b * ga) / (gb - ga)
+    }
+    .clamp(a.min(b), a.max(b)))
+}
+
+/// Maps at `shifts` offsets evenly spread over the period (τ = kT/shifts).
+pub fn shifted_maps(
+    device: &Device,
+    reference: Option<&Trajectory>,
+    shifts: usize,
+    region: (f64, f64),
+    points: usize,
+    mut progress: impl FnMut(),
+) -> Result<Vec<PoincareMap>, PoincareError> {
+    let period = device.period();
+    (0..shifts)
+        .map(|k| {
+            let map = poincare_map(
+                device,
+                reference,
+                period * k as f64 / shifts as f64,
+                region,
+                points,
+            );
+            progress();
+            map
+        })
+        .collect()
+}

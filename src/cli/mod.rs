@@ -1,0 +1,131 @@
+//! The command-line front end: argument parsing (clap), progress (indicatif)
+//! and output formatting. It holds no physics: every number comes from
+//! [`crate::job`].
+
+mod poincare;
+mod rom;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// Simulator for piezoelectric stick-slip steppers.
+#[derive(Debug, Parser)]
+#[command(name = "piezostep", version, about)]
+pub struct Cli {
+    /// What to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options shared by the commands that read a scene.
+#[derive(Debug, clap::Args)]
+pub struct SceneArgs {
+    /// Scene file (TOML), e.g. scenes/tripod.toml.
+    pub scene: PathBuf,
+    /// Override a scene value, e.g. --set drive.frequency=250 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// Output directory [default: out/<scene name>].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print only the JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the reduced-order model of a scene: steady state, oscillation,
+    /// Poincaré contraction, settling, sticking sets, sensitivity.
+    Rom(SceneArgs),
+    /// Sample the Poincaré maps of a scene and report X*, γ and γ*.
+    Poincare {
+        /// Scene and output options.
+        #[command(flatten)]
+        args: SceneArgs,
+        /// Initial velocities per map [default: the scene's analysis.poincare_points].
+        #[arg(long)]
+        points: Option<usize>,
+    },
+}
+
+/// A failure with its exit code: 2 for unusable input, 1 for anything else.
+#[derive(Debug)]
+pub struct Failure {
+    /// Process exit code.
+    pub code: i32,
+    /// Message for stderr.
+    pub message: String,
+}
+
+impl From<crate::job::JobError> for Failure {
+    fn from(e: crate::job::JobError) -> Self {
+        use crate::job::JobError;
+        let code = match e {
+            JobError::Scene(_) | JobError::Waveform(_) => 2,
+            _ => 1,
+        };
+        Failure {
+            code,
+            message: e.to_string(),
+        }
+    }
+}
+
+impl From<crate::scene::SceneError> for Failure {
+    fn from(e: crate::scene::SceneError) -> Self {
+        crate::job::JobError::from(e).into()
+    }
+}
+
+impl From<std::io::Error> for Failure {
+    fn from(e: std::io::Error) -> Self {
+        Failure {
+            code: 1,
+            message: format!("cannot write results: {e}"),
+        }
+    }
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Rom(args) => rom::run(&args),
+        Command::Poincare { args, points } => poincare::run(&args, points),
+    }
+}
+
+/// A progress bar on stderr (hidden with `--quiet`, `--json` or no terminal).
+fn progress_bar(args: &SceneArgs, len: u64) -> indicatif::ProgressBar {
+    if args.quiet || args.json {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {msg:<14} [{bar:30}] {pos}/{len} {elapsed}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Output directory of a run, created.
+fn output_dir(args: &SceneArgs, name: &str) -> std::io::Result<PathBuf> {
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(name));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
+
+/// Format a velocity in mm/s.
+fn mm_s(v: f64) -> String {
+    format!("{:.6} mm/s", v * 1e3)
+}

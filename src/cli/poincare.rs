@@ -1,0 +1,72 @@
+//! `piezostep poincare SCENE`: sample the Poincaré maps, report X*, γ, γ*.
+
+use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use crate::job::{maps, scene_device, steady_metrics};
+use crate::record::{write_poincare, MapSummary};
+use crate::scene::load_scene;
+use serde::Serialize;
+
+#[derive(Serialize)]
+struct PoincareSummary {
+    fixed_point: f64,
+    contraction: f64,
+    contraction_worst: f64,
+    region: [f64; 2],
+    points: usize,
+    maps: Vec<MapSummary>,
+}
+
+pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure> {
+    let scene = load_scene(&args.scene, &args.sets)?;
+    let points = points.unwrap_or(scene.analysis.poincare_points);
+    if points < 3 {
+        return Err(Failure {
+            code: 2,
+            message: format!("--points {points}: at least 3 points are needed"),
+        });
+    }
+    let name = scene.display_name(&args.scene);
+    let bar = progress_bar(args, scene.analysis.poincare_shifts as u64);
+    bar.set_message("poincare");
+    let (device, _) = scene_device(&scene)?;
+    let (steady, _) = steady_metrics(&device, &scene)?;
+    let (maps, region) = maps(&device, &scene, &steady, points, || bar.inc(1))?;
+    bar.finish_and_clear();
+    let dir = output_dir(args, &name)?;
+    write_poincare(&dir.join("poincare.csv"), &maps)?;
+    let summary = PoincareSummary {
+        fixed_point: maps[0].fixed_point,
+        contraction: maps[0].contraction,
+        contraction_worst: maps.iter().map(|m| m.contraction).fold(0.0, f64::max),
+        region: [region.0, region.1],
+        points,
+        maps: maps
+            .iter()
+            .map(|m| MapSummary {
+                offset: m.offset,
+                fixed_point: m.fixed_point,
+                contraction: m.contraction,
+            })
+            .collect(),
+    };
+    let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
+    std::fs::write(dir.join("poincare.json"), &json)?;
+    if args.json {
+        println!("{json}");
+    } else {
+        println!(
+            "piezostep poincare — scene '{name}', {points} points on [{}, {}]",
+            mm_s(region.0),
+            mm_s(region.1)
+        );
+        println!("  fixed point X*  {}", mm_s(summary.fixed_point));
+        println!("  contraction γ   {:.4}", summary.contraction);
+        println!(
+            "  worst γ*        {:.4} over {} offsets",
+            summary.contraction_worst,
+            maps.len()
+        );
+        println!("  map samples in  {}", dir.join("poincare.csv").display());
+    }
+    Ok(())
+}

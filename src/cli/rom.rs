@@ -1,0 +1,110 @@
+//! `piezostep rom SCENE`: the reduced-order job with CSV/JSON output.
+
+use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use crate::job::run_rom;
+use crate::record::{write_poincare, write_switches, write_timeseries, Summary, TimeSeriesSpec};
+use crate::scene::{load_scene, DeviceKind};
+
+pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
+    let scene = load_scene(&args.scene, &args.sets)?;
+    let name = scene.display_name(&args.scene);
+    let steps = 1 + scene.analysis.poincare_shifts + 2 * scene.sensitivity_keys().len();
+    let bar = progress_bar(args, steps as u64);
+    let report = run_rom(&scene, &args.scene, |stage| {
+        bar.set_message(stage.to_string());
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    let model = match scene.device {
+        DeviceKind::Tripod => "A",
+        DeviceKind::Stage => "B",
+    };
+    let summary = Summary::new(&report, &name, model);
+    let dir = output_dir(args, &name)?;
+    let s = &report.steady;
+    let samples = scene.simulation.samples_per_cycle;
+    let run_end = s.cycle_start + s.period;
+    write_timeseries(
+        &dir.join("run.csv"),
+        &s.trajectory,
+        TimeSeriesSpec {
+            start: 0.0,
+            end: run_end,
+            samples_per_cycle: samples,
+            relative: false,
+        },
+    )?;
+    write_timeseries(
+        &dir.join("steady_cycle.csv"),
+        &s.trajectory,
+        TimeSeriesSpec {
+            start: s.cycle_start,
+            end: run_end,
+            samples_per_cycle: samples,
+            relative: true,
+        },
+    )?;
+    write_switches(&dir.join("switches.csv"), &s.trajectory, 0.0, run_end)?;
+    write_poincare(&dir.join("poincare.csv"), &report.maps)?;
+    let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
+    std::fs::write(dir.join("summary.json"), &json)?;
+    if args.json {
+        println!("{json}");
+    } else {
+        print_human(&summary, &dir);
+    }
+    Ok(())
+}
+
+fn print_human(s: &Summary, dir: &std::path::Path) {
+    println!(
+        "piezostep rom — scene '{}' (model {}, {} tips, {} Hz)",
+        s.scene, s.model, s.tip, s.frequency
+    );
+    let steady = if s.steady_converged {
+        ""
+    } else {
+        " (NOT converged: raise simulation.max_cycles)"
+    };
+    println!("  steady state from cycle {}{}", s.steady_cycle, steady);
+    println!("  mean velocity        {}", mm_s(s.mean_velocity));
+    let bound = s.bounds.p2p_velocity_max.map_or(String::new(), |b| {
+        format!("   (bound μ_k g/2f = {})", mm_s(b))
+    });
+    println!("  p2p velocity         {}{}", mm_s(s.p2p_velocity), bound);
+    println!("  p2p position         {:.4} µm", s.p2p_position * 1e6);
+    if let Some(v) = s.bounds.half_period_velocity {
+        println!(
+            "  half-period velocity {}   (constant velocity at φ = 1/2)",
+            mm_s(v)
+        );
+    }
+    println!("  fixed point X*       {}", mm_s(s.fixed_point));
+    println!(
+        "  contraction γ, γ*    {:.4}, {:.4}",
+        s.contraction, s.contraction_worst
+    );
+    let k = |c: Option<usize>| c.map_or("—".into(), |c| c.to_string());
+    println!(
+        "  settling κ, κ_est    {}, {}",
+        k(s.settling_cycles),
+        k(s.settling_cycles_estimate)
+    );
+    println!(
+        "  stick fraction       {:.4} (potential {:?})",
+        s.stick_fraction,
+        s.potential_stick_fraction
+            .iter()
+            .map(|f| format!("{f:.4}"))
+            .collect::<Vec<_>>()
+    );
+    for e in &s.sensitivity {
+        println!(
+            "  e_ss {:<20} {:+.0}%: {:+.3} %",
+            e.key,
+            e.change * 100.0,
+            e.e_ss
+        );
+    }
+    println!("  results in {}", dir.display());
+}

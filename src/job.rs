@@ -1,0 +1,355 @@
+//! The reduced-order job: scene → device → steady state → analysis. This is
+//! what `piezostep rom` and `piezostep poincare` run; the CLI only formats.
+
+use crate::analysis::{
+    self, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState, StickingSets,
+};
+use crate::rom::stage::{half_period_velocity, stage_system, StageParams};
+use crate::rom::stepper::{
+    position_oscillation_bound, stepper_system, velocity_oscillation_bound, StepperParams,
+};
+use crate::rom::tip::{InputKind, TipModel, VoltageInput, VoltageStepper};
+use crate::rom::{Device, IntegrationError};
+use crate::scene::{DeviceKind, InputName, Scene, SceneError, TipMode};
+use crate::waveform::{Waveform, WaveformError};
+use serde::Serialize;
+use std::path::Path;
+use thiserror::Error;
+
+/// Why a job failed.
+#[derive(Debug, Error)]
+pub enum JobError {
+    /// The scene is unusable.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// The waveform parameters are out of range.
+    #[error("drive: {0}")]
+    Waveform(#[from] WaveformError),
+    /// The integrator failed.
+    #[error("simulation failed: {0}")]
+    Integration(#[from] IntegrationError),
+    /// The Poincaré analysis failed.
+    #[error("Poincaré analysis failed: {0}")]
+    Poincare(#[from] analysis::poincare::PoincareError),
+}
+
+/// The drive waveform of actuator 1.
+pub fn drive_waveform(scene: &Scene) -> Result<Waveform, WaveformError> {
+    let d = &scene.drive;
+    let w = Waveform::poly5(d.frequency, d.skew, d.amplitude)?;
+    Ok(if d.direction < 0.0 { w.reversed() } else { w })
+}
+
+/// Model A parameters of a tripod scene.
+pub fn stepper_params(scene: &Scene) -> Result<StepperParams, WaveformError> {
+    Ok(StepperParams {
+        total_mass: scene.tripod.total_mass,
+        mu_k: scene.friction.mu_k,
+        mu_s: scene.friction.mu_s,
+        tilt: scene.track.tilt,
+        drive: drive_waveform(scene)?,
+    })
+}
+
+/// Model B parameters of a stage scene.
+pub fn stage_params(scene: &Scene) -> Result<StageParams, WaveformError> {
+    Ok(StageParams {
+        mass: scene.stage.mass,
+        mu_k: scene.friction.mu_k,
+        mu_s: scene.friction.mu_s,
+        tilt: scene.track.tilt,
+        contact_angle: scene.stage.contact_angle,
+        preload: scene.stage.preload,
+        drive: drive_waveform(scene)?,
+        phase: scene.drive.phase,
+    })
+}
+
+/// The leg model of a tripod scene.
+pub fn tip_model(scene: &Scene) -> TipModel {
+    let l = &scene.tripod.leg;
+    TipModel {
+        omega: l.omega,
+        zeta: l.zeta,
+        k1: l.k1,
+        k2: l.k2,
+        k3: l.k3,
+    }
+}
+
+/// Build the device of `plant`. A voltage-driven tripod plays `input` (the
+/// feedforward of the nominal scene, held fixed in the sensitivity study).
+pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Device, JobError> {
+    match (plant.device, input) {
+        (DeviceKind::Tripod, Some(input)) if plant.tripod.tip == TipMode::Voltage => {
+            Ok(Device::Voltage(Box::new(VoltageStepper::new(
+                stepper_params(plant)?,
+                tip_model(plant),
+                input.clone(),
+            ))))
+        }
+        (DeviceKind::Tripod, _) => Ok(Device::Prescribed(stepper_system(&stepper_params(plant)?))),
+        (DeviceKind::Stage, _) => Ok(Device::Prescribed(stage_system(&stage_params(plant)?))),
+    }
+}
+
+/// The device of a scene with its own nominal feedforward input.
+pub fn scene_device(scene: &Scene) -> Result<(Device, Option<VoltageInput>), JobError> {
+    let input = match (scene.device, scene.tripod.tip) {
+        (DeviceKind::Tripod, TipMode::Voltage) => Some(voltage_input(scene)?),
+        _ => None,
+    };
+    Ok((build_device(scene, input.as_ref())?, input))
+}
+
+/// The feedforward voltage for a tripod scene, from its nominal values:
+/// `V_friction` uses the steady cycle of the prescribed-tip model.
+pub fn voltage_input(nominal: &Scene) -> Result<VoltageInput, JobError> {
+    let params = stepper_params(nominal)?;
+    let kind = match nominal.tripod.input {
+        InputName::Dc => InputKind::Dc,
+        InputName::Inverse => InputKind::Inverse,
+        InputName::InverseFriction => InputKind::InverseFriction,
+    };
+    let steady = if kind == InputKind::InverseFriction {
+        let device = Device::Prescribed(stepper_system(&params));
+        let sim = &nominal.simulation;
+        let s = analysis::from_rest(
+            &device,
+            sim.max_cycles,
+            sim.steady_tolerance,
+            sim.samples_per_cycle,
+        )?;
+        let v = s.velocity(0.0);
+        Some(device.simulate(0.0, device.period(), v, None)?)
+    } else {
+        None
+    };
+    Ok(VoltageInput::new(kind, &params, tip_model(nominal), steady))
+}
+
+/// Analytic reference values the run can be compared with.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Bounds {
+    /// Model A: `μ_k g/(2f)`, m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p2p_velocity_max: Option<f64>,
+    /// Model A: `μ_k g/(16f²)`, m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p2p_position_max: Option<f64>,
+    /// Model B: the constant velocity φ = 1/2 sustains (MODEL §4), m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub half_period_velocity: Option<f64>,
+}
+
+/// Everything the reduced-order job computes.
+#[derive(Clone, Debug)]
+pub struct RomReport {
+    /// The device that was simulated.
+    pub device: Device,
+    /// Run from rest and its steady cycle.
+    pub steady: SteadyState,
+    /// Figures of the steady cycle.
+    pub metrics: CycleMetrics,
+    /// Poincaré maps; `maps[0]` is at τ = 0 (the period start, `−t_n`).
+    pub maps: Vec<PoincareMap>,
+    /// Velocity region of the maps, m/s.
+    pub region: (f64, f64),
+    /// Settling from rest.
+    pub settling: Settling,
+    /// κ_est from γ*.
+    pub settling_estimate: Option<usize>,
+    /// Sticking sets of the steady cycle.
+    pub sticking: StickingSets,
+    /// Parameter sensitivity.
+    pub sensitivity: Vec<SensitivityEntry>,
+    /// Analytic references.
+    pub bounds: Bounds,
+}
+
+impl RomReport {
+    /// γ at τ = 0.
+    pub fn contraction(&self) -> f64 {
+        self.maps[0].contraction
+    }
+    /// γ*: the slowest rate over the shifted maps.
+    pub fn contraction_worst(&self) -> f64 {
+        self.maps.iter().map(|m| m.contraction).fold(0.0, f64::max)
+    }
+}
+
+/// Steady state and cycle figures of a scene (no maps, no sensitivity).
+pub fn steady_metrics(
+    device: &Device,
+    scene: &Scene,
+) -> Result<(SteadyState, CycleMetrics), JobError> {
+    let sim = &scene.simulation;
+    let steady = analysis::from_rest(
+        device,
+        sim.max_cycles,
+        sim.steady_tolerance,
+        sim.samples_per_cycle,
+    )?;
+    let metrics = analysis::cycle_metrics(&steady.trajectory, steady.cycle_start, steady.period);
+    Ok((steady, metrics))
+}
+
+/// The Poincaré maps of a scene around its steady state.
+pub fn maps(
+    device: &Device,
+    scene: &Scene,
+    steady: &SteadyState,
+    points: usize,
+    progress: impl FnMut(),
+) -> Result<(Vec<PoincareMap>, (f64, f64)), JobError> {
+    let region = scene
+        .analysis
+        .poincare_region
+        .map(|[a, b]| (a, b))
+        .unwrap_or_else(|| default_region(device, steady));
+    // Voltage-driven tips start each map from the steady cycle's tip state.
+    let reference = shift_reference(steady);
+    let maps = analysis::shifted_maps(
+        device,
+        reference.as_ref(),
+        scene.analysis.poincare_shifts,
+        region,
+        points,
+        progress,
+    )?;
+    Ok((maps, region))
+}
+
+/// Default map region: the range of the velocities at which the contacts
+/// do not slide (the tip velocities; for voltage-driven tips as simulated on
+/// the steady cycle) together with the steady body velocity, widened by a
+/// quarter of its width on each side.
+pub fn default_region(device: &Device, steady: &SteadyState) -> (f64, f64) {
+    let (t0, t1) = (steady.cycle_start, steady.cycle_start + steady.period);
+    let (mut lo, mut hi) = steady.trajectory.velocity_range(t0, t1);
+    match device {
+        Device::Prescribed(sys) => {
+            let (a, b) = sys.tip_velocity_range();
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        Device::Voltage(_) => {
+            for k in 0..=1000 {
+                let t = t0 + steady.period * k as f64 / 1000.0;
+                if let Some(tip) = steady.trajectory.tip_state(t) {
+                    lo = lo.min(-tip.v);
+                    hi = hi.max(-tip.v);
+                }
+            }
+        }
+    }
+    let pad = 0.25 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// The steady cycle moved to start at t = 0, so that a map at offset τ finds
+/// the tip state at τ (only needed for voltage-driven tips).
+fn shift_reference(steady: &SteadyState) -> Option<crate::rom::Trajectory> {
+    steady.trajectory.tip_state(0.0)?;
+    let mut tr = steady.trajectory.clone();
+    let shift = steady.cycle_start;
+    tr.segments
+        .retain(|s| s.t1 > shift && s.t0 < shift + 2.0 * steady.period);
+    for s in &mut tr.segments {
+        s.t0 -= shift;
+        s.t1 -= shift;
+    }
+    Some(tr)
+}
+
+/// The full reduced-order job of `scene` (read from `path`).
+pub fn run_rom(
+    scene: &Scene,
+    path: &Path,
+    mut progress: impl FnMut(&str),
+) -> Result<RomReport, JobError> {
+    let (device, input) = scene_device(scene)?;
+    progress("steady state");
+    let (steady, metrics) = steady_metrics(&device, scene)?;
+    let (maps, region) = maps(
+        &device,
+        scene,
+        &steady,
+        scene.analysis.poincare_points,
+        || progress("poincare"),
+    )?;
+    let a = &scene.analysis;
+    let settling = analysis::settling(
+        &steady,
+        a.settling_threshold,
+        scene.simulation.samples_per_cycle,
+    );
+    let worst = maps.iter().map(|m| m.contraction).fold(0.0, f64::max);
+    let sticking = analysis::sticking_sets(&steady.trajectory, steady.cycle_start, steady.period);
+    let sensitivity = sensitivity(
+        scene,
+        path,
+        input.as_ref(),
+        metrics.mean_velocity,
+        &mut progress,
+    )?;
+    Ok(RomReport {
+        bounds: bounds(scene, &device),
+        settling_estimate: analysis::settling_estimate(worst, a.settling_threshold),
+        device,
+        steady,
+        metrics,
+        maps,
+        region,
+        settling,
+        sticking,
+        sensitivity,
+    })
+}
+
+fn bounds(scene: &Scene, device: &Device) -> Bounds {
+    let f = scene.drive.frequency;
+    match scene.device {
+        DeviceKind::Tripod => Bounds {
+            p2p_velocity_max: Some(velocity_oscillation_bound(scene.friction.mu_k, f)),
+            p2p_position_max: Some(position_oscillation_bound(scene.friction.mu_k, f)),
+            half_period_velocity: None,
+        },
+        DeviceKind::Stage => Bounds {
+            p2p_velocity_max: None,
+            p2p_position_max: None,
+            half_period_velocity: Some(half_period_velocity(&device.system().contacts[0].tip)),
+        },
+    }
+}
+
+/// e_ss for ± `sensitivity_step` on each sensitivity key, the input held at
+/// its nominal value.
+pub fn sensitivity(
+    scene: &Scene,
+    path: &Path,
+    input: Option<&VoltageInput>,
+    nominal_velocity: f64,
+    progress: &mut impl FnMut(&str),
+) -> Result<Vec<SensitivityEntry>, JobError> {
+    let step = scene.analysis.sensitivity_step;
+    let mut out = Vec::new();
+    for key in scene.sensitivity_keys() {
+        for change in [-step, step] {
+            progress("sensitivity");
+            let mut plant = scene.with_scaled(&key, 1.0 + change);
+            // A plant whose μ_k is off upward keeps μ_s ≥ μ_k.
+            plant.friction.mu_s = plant.friction.mu_s.max(plant.friction.mu_k);
+            plant.validate(path)?;
+            let device = build_device(&plant, input)?;
+            let (_, m) = steady_metrics(&device, &plant)?;
+            out.push(SensitivityEntry {
+                key: key.clone(),
+                change,
+                mean_velocity: m.mean_velocity,
+                e_ss: analysis::steady_state_error(m.mean_velocity, nominal_velocity),
+            });
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,131 @@
+//! CSV writers. Columns of the time series (SI units):
+//! `t` (s), `y` (m), `v` (m/s), `a` (m/s²); per contact `i`:
+//! `c{i}_u` the body velocity at which contact `i` does not slide (a stage
+//! tip's velocity; `−ẏ_p` for the tripod), `c{i}_sliding` = `v − c{i}_u`,
+//! `c{i}_friction` (N, on the body), `c{i}_stick` (1 stick, 0 slip); for
+//! voltage-driven tips also `tip_y` (m) and `tip_v` (m/s), the simulated
+//! deflection `y_p` and its rate.
+
+use crate::analysis::PoincareMap;
+use crate::rom::{ContactState, Trajectory};
+use std::io;
+use std::path::Path;
+
+/// Which part of a trajectory to sample.
+#[derive(Clone, Copy, Debug)]
+pub struct TimeSeriesSpec {
+    /// First sample time, s.
+    pub start: f64,
+    /// Last sample time, s.
+    pub end: f64,
+    /// Samples per drive period.
+    pub samples_per_cycle: usize,
+    /// Subtracted from `t` (and `y` is taken relative to `y(start)`), so a
+    /// steady cycle can be written from t = 0.
+    pub relative: bool,
+}
+
+fn csv_error(e: csv::Error) -> io::Error {
+    io::Error::other(e)
+}
+
+/// Write the sampled time series of `tr`.
+pub fn write_timeseries(path: &Path, tr: &Trajectory, spec: TimeSeriesSpec) -> io::Result<()> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
+    let n = tr.system.contacts.len();
+    let voltage = tr.tip_state(spec.start).is_some();
+    let mut header: Vec<String> = ["t", "y", "v", "a"].iter().map(|s| s.to_string()).collect();
+    for i in 1..=n {
+        for col in ["u", "sliding", "friction", "stick"] {
+            header.push(format!("c{i}_{col}"));
+        }
+    }
+    if voltage {
+        header.extend(["tip_y".to_string(), "tip_v".to_string()]);
+    }
+    w.write_record(&header).map_err(csv_error)?;
+    let period = tr.system.period();
+    let count = ((spec.end - spec.start) / period * spec.samples_per_cycle as f64).round() as usize;
+    let (t_shift, y_shift) = if spec.relative {
+        (spec.start, tr.state(spec.start).y)
+    } else {
+        (0.0, 0.0)
+    };
+    for k in 0..=count {
+        let t = spec.start + (spec.end - spec.start) * k as f64 / count.max(1) as f64;
+        let s = tr.state(t);
+        let mut row = vec![t - t_shift, s.y - y_shift, s.v, s.a];
+        let forces = tr.friction_forces(t);
+        let tip = tr.tip_state(t);
+        for (i, state) in tr.contact_states(t).iter().enumerate() {
+            let u = match tip {
+                Some(tip) => -tip.v,
+                None => tr.system.contacts[i].tip.velocity(t),
+            };
+            row.extend([
+                u,
+                s.v - u,
+                forces[i],
+                if state.is_stick() { 1.0 } else { 0.0 },
+            ]);
+        }
+        if let Some(tip) = tip {
+            row.extend([tip.y, tip.v]);
+        }
+        w.write_record(row.iter().map(|x| format!("{x:e}")))
+            .map_err(csv_error)?;
+    }
+    w.flush()
+}
+
+fn state_name(s: &ContactState) -> &'static str {
+    match s {
+        ContactState::Stick => "stick",
+        ContactState::Slip(x) if *x > 0.0 => "slip+",
+        ContactState::Slip(_) => "slip-",
+    }
+}
+
+/// Write every stick/slip switch of `tr` in `[start, end]`: time, contact
+/// (1-based), state before and after. `slip+` means the body is faster than
+/// the tip (`v > u`).
+pub fn write_switches(path: &Path, tr: &Trajectory, start: f64, end: f64) -> io::Result<()> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
+    w.write_record(["t", "contact", "from", "to"])
+        .map_err(csv_error)?;
+    for pair in tr.segments.windows(2) {
+        let t = pair[1].t0;
+        if t < start || t > end {
+            continue;
+        }
+        for (i, (a, b)) in pair[0].states.iter().zip(&pair[1].states).enumerate() {
+            if a != b {
+                w.write_record([
+                    format!("{t:e}"),
+                    (i + 1).to_string(),
+                    state_name(a).into(),
+                    state_name(b).into(),
+                ])
+                .map_err(csv_error)?;
+            }
+        }
+    }
+    w.flush()
+}
+
+/// Write the sampled maps: offset τ (s), X (m/s), P[X] (m/s).
+pub fn write_poincare(path: &Path, maps: &[PoincareMap]) -> io::Result<()> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
+    w.write_record(["offset", "x", "p_x"]).map_err(csv_error)?;
+    for m in maps {
+        for (x, p) in &m.points {
+            w.write_record([
+                format!("{:e}", m.offset),
+                format!("{x:e}"),
+                format!("{p:e}"),
+            ])
+            .map_err(csv_error)?;
+        }
+    }
+    w.flush()
+}

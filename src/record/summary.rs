@@ -1,0 +1,109 @@
+//! The JSON summary of a reduced-order run. Keys and units are stable: the
+//! first nine are the ones every engine reports.
+
+use crate::analysis::{SensitivityEntry, StickingSets};
+use crate::job::{Bounds, RomReport};
+use crate::rom::Device;
+use serde::Serialize;
+
+/// One Poincaré map in the summary.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct MapSummary {
+    /// Offset τ from the period start, s.
+    pub offset: f64,
+    /// Fixed point X*, m/s.
+    pub fixed_point: f64,
+    /// Contraction γ on the region.
+    pub contraction: f64,
+}
+
+/// Summary of a reduced-order run.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Summary {
+    /// Average steady velocity v̄, m/s.
+    pub mean_velocity: f64,
+    /// Peak-to-peak steady velocity, m/s.
+    pub p2p_velocity: f64,
+    /// Peak-to-peak of the detrended steady position, m.
+    pub p2p_position: f64,
+    /// Fixed point X* of the map at the period start, m/s.
+    pub fixed_point: f64,
+    /// Contraction γ of the map at the period start.
+    pub contraction: f64,
+    /// γ*: the largest contraction over the shifted maps.
+    pub contraction_worst: f64,
+    /// κ: settling cycles from rest (cycle 1 is the first).
+    pub settling_cycles: Option<usize>,
+    /// κ_est from γ*.
+    pub settling_cycles_estimate: Option<usize>,
+    /// Fraction of the steady period during which the body sticks to a tip.
+    pub stick_fraction: f64,
+    /// Scene name.
+    pub scene: String,
+    /// "A" (tripod) or "B" (stage).
+    pub model: String,
+    /// "kinematic" or "voltage".
+    pub tip: String,
+    /// Drive frequency, Hz.
+    pub frequency: f64,
+    /// Whether the run from rest reached a periodic steady state.
+    pub steady_converged: bool,
+    /// Index of the steady cycle in the run from rest.
+    pub steady_cycle: usize,
+    /// Per contact: fraction of the period sticking.
+    pub contact_stick_fraction: Vec<f64>,
+    /// Per contact: fraction of the period in the potential sticking set.
+    pub potential_stick_fraction: Vec<f64>,
+    /// Sticking intervals (s from the steady cycle's start).
+    pub sticking: StickingSets,
+    /// Velocity region of the maps [X_min, X_max], m/s.
+    pub poincare_region: [f64; 2],
+    /// Every map: offset, fixed point, contraction.
+    pub poincare_maps: Vec<MapSummary>,
+    /// Analytic references for comparison.
+    pub bounds: Bounds,
+    /// e_ss for each perturbed parameter, percent.
+    pub sensitivity: Vec<SensitivityEntry>,
+}
+
+impl Summary {
+    /// Summarise a report.
+    pub fn new(report: &RomReport, scene: &str, model: &str) -> Self {
+        let m = &report.metrics;
+        Summary {
+            mean_velocity: m.mean_velocity,
+            p2p_velocity: m.p2p_velocity,
+            p2p_position: m.p2p_position,
+            fixed_point: report.maps[0].fixed_point,
+            contraction: report.contraction(),
+            contraction_worst: report.contraction_worst(),
+            settling_cycles: report.settling.cycles,
+            settling_cycles_estimate: report.settling_estimate,
+            stick_fraction: m.stick_fraction,
+            scene: scene.to_string(),
+            model: model.to_string(),
+            tip: match report.device {
+                Device::Prescribed(_) => "kinematic".into(),
+                Device::Voltage(_) => "voltage".into(),
+            },
+            frequency: 1.0 / report.steady.period,
+            steady_converged: report.steady.converged,
+            steady_cycle: report.steady.cycle_index,
+            contact_stick_fraction: m.contact_stick_fraction.clone(),
+            potential_stick_fraction: report.sticking.potential_fraction.clone(),
+            sticking: report.sticking.clone(),
+            poincare_region: [report.region.0, report.region.1],
+            poincare_maps: report
+                .maps
+                .iter()
+                .map(|p| MapSummary {
+                    offset: p.offset,
+                    fixed_point: p.fixed_point,
+                    contraction: p.contraction,
+                })
+                .collect(),
+            bounds: report.bounds.clone(),
+            sensitivity: report.sensitivity.clone(),
+        }
+    }
+}

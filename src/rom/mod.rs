@@ -1,0 +1,70 @@
+//! Reduced-order (1-D) models of the two devices and their integrators.
+//!
+//! - [`system`]: the common description, a body on Coulomb contacts;
+//! - [`stepper`]: model A, the tripod with body-relative tips (MODEL §3);
+//! - [`stage`]: model B, the stage on two stack tips (MODEL §4);
+//! - [`events`]: the exact event-driven integrator (prescribed tips);
+//! - [`tip`]: the voltage-driven tip dynamics of model A (modal ODE);
+//! - [`reference`]: a plain fixed-step integrator kept for cross-checks.
+
+pub mod events;
+pub mod reference;
+pub mod stage;
+pub mod stepper;
+pub mod system;
+pub mod trajectory;
+
+pub use events::{simulate, IntegrationError};
+pub use system::{Contact, ContactState, FrictionSystem, GRAVITY};
+pub use trajectory::{BodyState, Motion, Segment, Trajectory};
+pub mod ode;
+pub mod tip;
+
+use tip::VoltageStepper;
+
+/// A reduced-order device: prescribed tips (exact, event-driven) or
+/// voltage-driven tips (model A with tip dynamics).
+#[derive(Clone, Debug)]
+pub enum Device {
+    /// Tips follow their waveforms exactly.
+    Prescribed(FrictionSystem),
+    /// Model A with the modal tip dynamics driven by a voltage.
+    Voltage(Box<VoltageStepper>),
+}
+
+impl Device {
+    /// The friction system (for the voltage model: its prescribed-tip
+    /// counterpart with the same plant).
+    pub fn system(&self) -> &FrictionSystem {
+        match self {
+            Device::Prescribed(sys) => sys,
+            Device::Voltage(v) => v.system(),
+        }
+    }
+
+    /// Drive period, s.
+    pub fn period(&self) -> f64 {
+        self.system().period()
+    }
+
+    /// Simulate `[t0, t1]` from body velocity `v0`. For voltage-driven tips
+    /// the tip starts in the state `reference` has at `t0` (a previous run),
+    /// or at rest under the voltage at `t0` when `reference` is `None`.
+    pub fn simulate(
+        &self,
+        t0: f64,
+        t1: f64,
+        v0: f64,
+        reference: Option<&Trajectory>,
+    ) -> Result<Trajectory, IntegrationError> {
+        match self {
+            Device::Prescribed(sys) => simulate(sys, t0, t1, v0),
+            Device::Voltage(v) => {
+                let tip = reference
+                    .and_then(|r| r.tip_state(t0))
+                    .unwrap_or_else(|| v.rest_tip(t0));
+                v.simulate(t0, t1, v0, tip)
+            }
+        }
+    }
+}

@@ -1,0 +1,109 @@
+//! Reduced-order model B (MODEL §4): a stage resting on two stack tips.
+//!
+//! Each actuator's tip moves relative to the fixed base, so the stage sticks
+//! to actuator `i` when `ẏ_s = ẏ_i`. The groove wedges each contact pair: with
+//! contact angle `γ_c` (normal from horizontal) a vertical load `P_i` on
+//! actuator `i` presses its two spheres with `P_i / (2 sin γ_c)` each, so the
+//! friction available is `μ P_i / sin γ_c`.
+
+use super::system::{Contact, FrictionSystem, GRAVITY};
+use crate::waveform::Waveform;
+
+/// Parameters of model B with prescribed tip motion.
+#[derive(Clone, Copy, Debug)]
+pub struct StageParams {
+    /// Stage mass, kg.
+    pub mass: f64,
+    /// Kinetic friction coefficient.
+    pub mu_k: f64,
+    /// Static friction coefficient.
+    pub mu_s: f64,
+    /// Track tilt about the axis normal to y and gravity, rad; positive
+    /// raises the +y end.
+    pub tilt: f64,
+    /// Contact angle of the groove flanks from horizontal, rad.
+    pub contact_angle: f64,
+    /// Vertical load carried by each actuator, N; `None` shares the stage's
+    /// weight normal to the track equally, `M g cos θ / 2`.
+    pub preload: Option<[f64; 2]>,
+    /// Drive of actuator 1 (tip position relative to the base).
+    pub drive: Waveform,
+    /// Phase of actuator 2 in periods: `ẏ₂(t) = ẏ₁(t + φT)`.
+    pub phase: f64,
+}
+
+impl StageParams {
+    /// Vertical load on each actuator, N.
+    pub fn loads(&self) -> [f64; 2] {
+        self.preload
+            .unwrap_or([0.5 * self.mass * GRAVITY * self.tilt.cos(); 2])
+    }
+}
+
+/// The wedge factor `1 / sin γ_c` by which the groove multiplies the friction
+/// available per unit vertical load.
+pub fn wedge_factor(contact_angle: f64) -> f64 {
+    1.0 / contact_angle.sin()
+}
+
+/// The 1-D friction system of model B.
+pub fn stage_system(p: &StageParams) -> FrictionSystem {
+    let tips = [p.drive, p.drive.with_phase(p.phase)];
+    let contacts = tips
+        .iter()
+        .zip(p.loads())
+        .map(|(tip, load)| Contact {
+            tip: *tip,
+            normal_load: load * wedge_factor(p.contact_angle),
+            mu_k: p.mu_k,
+            mu_s: p.mu_s,
+        })
+        .collect();
+    FrictionSystem {
+        mass: p.mass,
+        external_force: -p.mass * GRAVITY * p.tilt.sin(),
+        contacts,
+    }
+}
+
+/// The constant stage velocity that φ = 1/2 sustains (MODEL §4): the level
+/// `Ẏ` with `ẏ₁ > Ẏ` on exactly half of the period, i.e. the median of the
+/// tip velocity over time. Found by bisection on the exact time measure.
+pub fn half_period_velocity(tip: &Waveform) -> f64 {
+    let (mut lo, mut hi) = tip.range_of_derivative(1);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if time_fraction_above(tip, mid) > 0.5 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 4.0 * f64::EPSILON * hi.abs().max(lo.abs()) {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Fraction of a period during which the tip velocity exceeds `level`.
+pub fn time_fraction_above(tip: &Waveform, level: f64) -> f64 {
+    let period = tip.period();
+    let mut t = 0.0;
+    let mut above = 0.0;
+    while t < period {
+        let piece = tip.piece(t + 1e-12 * period);
+        let end = piece.end.min(period);
+        let vel = piece.position.derivative();
+        let (a, b) = (t - piece.start, end - piece.start);
+        let mut cuts: Vec<f64> = vec![a];
+        cuts.extend(vel.add_linear(-level, 0.0).sign_changes(a, b).iter());
+        cuts.push(b);
+        for w in cuts.windows(2) {
+            if vel.eval(0.5 * (w[0] + w[1])) > level {
+                above += w[1] - w[0];
+            }
+        }
+        t = end;
+    }
+    above / period
+}

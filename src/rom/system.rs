@@ -1,0 +1,129 @@
+//! The 1-D friction system both reduced-order models reduce to: one body of
+//! mass `M` on `n` Coulomb contacts, each dragging the body toward its own
+//! tip velocity, plus a constant external force (gravity on a tilted track).
+//!
+//! Model A (tripod, tip deflection relative to the body) and model B (stage on
+//! two stack tips, deflection relative to the base) differ only in how they
+//! fill this description; see [`crate::rom::stepper`] and [`crate::rom::stage`].
+
+use crate::waveform::Waveform;
+
+/// Standard gravity, m/s².
+pub const GRAVITY: f64 = 9.81;
+
+/// One Coulomb friction contact.
+#[derive(Clone, Copy, Debug)]
+pub struct Contact {
+    /// The body velocity at which this contact does not slide, as a waveform:
+    /// the stack tip's velocity for model B, `−ẏ_p` for model A.
+    pub tip: Waveform,
+    /// Normal force pressing the contact, N.
+    pub normal_load: f64,
+    /// Kinetic friction coefficient.
+    pub mu_k: f64,
+    /// Static friction coefficient (≥ `mu_k`).
+    pub mu_s: f64,
+}
+
+impl Contact {
+    /// Kinetic friction force on the body, N, when the body slides past the
+    /// tip with `sign = sign(v − u)`.
+    pub fn kinetic_force(&self, sign: f64) -> f64 {
+        -self.mu_k * self.normal_load * sign
+    }
+    /// Largest static friction force, N.
+    pub fn static_limit(&self) -> f64 {
+        self.mu_s * self.normal_load
+    }
+}
+
+/// Stick or slip of one contact.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ContactState {
+    /// The body moves with the tip; friction is whatever holds it there.
+    Stick,
+    /// The body slides past the tip; the value is `sign(v − u)` (±1).
+    Slip(f64),
+}
+
+impl ContactState {
+    /// True while sticking.
+    pub fn is_stick(&self) -> bool {
+        matches!(self, ContactState::Stick)
+    }
+}
+
+/// A body on Coulomb contacts driven by periodic tips.
+#[derive(Clone, Debug)]
+pub struct FrictionSystem {
+    /// Moving mass, kg.
+    pub mass: f64,
+    /// Constant force along `y` other than friction, N (−M g sin θ on a track
+    /// tilted up toward +y).
+    pub external_force: f64,
+    /// The contacts (1 for model A, 2 for model B).
+    pub contacts: Vec<Contact>,
+}
+
+impl FrictionSystem {
+    /// Drive period, s (all tips share one frequency).
+    pub fn period(&self) -> f64 {
+        self.contacts[0].tip.period()
+    }
+
+    /// Range of tip velocities over a period, over all contacts, m/s.
+    pub fn tip_velocity_range(&self) -> (f64, f64) {
+        self.contacts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| {
+                let (a, b) = c.tip.range_of_derivative(1);
+                (lo.min(a), hi.max(b))
+            })
+    }
+
+    /// Largest tip acceleration magnitude over all contacts, m/s².
+    pub fn peak_tip_acceleration(&self) -> f64 {
+        self.contacts
+            .iter()
+            .map(|c| c.tip.peak_acceleration())
+            .fold(0.0, f64::max)
+    }
+
+    /// Friction force needed to keep the body on the tips of `group` at time
+    /// `t`, given the kinetic forces of all other contacts in `states`:
+    /// `F = M u̇ − Σ F_other − F_ext`.
+    pub fn holding_force(
+        &self,
+        lead: usize,
+        group: &[usize],
+        states: &[ContactState],
+        t: f64,
+    ) -> f64 {
+        self.mass * self.contacts[lead].tip.acceleration(t)
+            - self.kinetic_sum(group, states)
+            - self.external_force
+    }
+
+    /// Sum of the kinetic forces of the slipping contacts not in `exclude`.
+    pub fn kinetic_sum(&self, exclude: &[usize], states: &[ContactState]) -> f64 {
+        states
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !exclude.contains(i))
+            .map(|(i, s)| match s {
+                ContactState::Slip(sign) => self.contacts[i].kinetic_force(*sign),
+                ContactState::Stick => 0.0,
+            })
+            .sum()
+    }
+
+    /// Body acceleration when every contact slips as in `states`, m/s².
+    pub fn free_acceleration(&self, states: &[ContactState]) -> f64 {
+        (self.external_force + self.kinetic_sum(&[], states)) / self.mass
+    }
+
+    /// Combined static limit of a group of contacts, N.
+    pub fn static_limit(&self, group: &[usize]) -> f64 {
+        group.iter().map(|&i| self.contacts[i].static_limit()).sum()
+    }
+}

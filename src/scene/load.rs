@@ -1,0 +1,168 @@
+//! Reading a scene: TOML text → tree → `--set` overrides → typed scene →
+//! validation. Every error names the file and the key.
+
+use super::schema::Scene;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+use toml::Value;
+
+/// Why a scene cannot be used.
+#[derive(Debug, Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("{path}: cannot read the scene: {source}")]
+    Io {
+        /// Scene file.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML.
+    #[error("{path}: not a valid TOML scene: {message}")]
+    Syntax {
+        /// Scene file.
+        path: PathBuf,
+        /// Parser message (with line and column).
+        message: String,
+    },
+    /// A `--set` argument is not of the form `key=value`.
+    #[error("--set {arg}: expected key=value, e.g. --set drive.frequency=250")]
+    SetSyntax {
+        /// The argument as given.
+        arg: String,
+    },
+    /// A key is unknown, missing or of the wrong type.
+    #[error("{path}: {key}: {message}")]
+    Schema {
+        /// Scene file.
+        path: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// What is wrong and what is expected.
+        message: String,
+    },
+    /// A value is outside what the physics allows.
+    #[error("{path}: {key} = {value} is not allowed: {allowed}")]
+    Invalid {
+        /// Scene file.
+        path: PathBuf,
+        /// Dotted key.
+        key: String,
+        /// The value as written.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+}
+
+/// Read, override and validate the scene at `path`.
+pub fn load_scene(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_scene(&text, path, sets)
+}
+
+/// Parse scene text (`path` is used in messages only), apply `sets`, validate.
+pub fn parse_scene(text: &str, path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
+    let mut tree: Value = toml::from_str(text).map_err(|e| SceneError::Syntax {
+        path: path.to_path_buf(),
+        message: e.to_string().trim().replace('\n', " "),
+    })?;
+    for arg in sets {
+        apply_set(&mut tree, arg, path)?;
+    }
+    let scene = typed(tree, path)?;
+    scene.validate(path)?;
+    Ok(scene)
+}
+
+/// Apply one `key=value` override to a scene tree. The value is read as a
+/// TOML value (`250`, `1e-6`, `"voltage"`, `[0.1, 0.2]`); anything that is not
+/// valid TOML is taken as a string, so `--set tripod.tip=voltage` works.
+pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneError> {
+    let Some((key, raw)) = arg.split_once('=') else {
+        return Err(SceneError::SetSyntax {
+            arg: arg.to_string(),
+        });
+    };
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(SceneError::SetSyntax {
+            arg: arg.to_string(),
+        });
+    }
+    let value = toml::from_str::<toml::Table>(&format!("v = {}", raw.trim()))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| Value::String(raw.trim().to_string()));
+    let mut node = tree;
+    let parts: Vec<&str> = key.split('.').collect();
+    for part in &parts[..parts.len() - 1] {
+        let table = node.as_table_mut().ok_or_else(|| not_a_table(path, key))?;
+        node = table
+            .entry(part.to_string())
+            .or_insert_with(|| Value::Table(Default::default()));
+    }
+    let table = node.as_table_mut().ok_or_else(|| not_a_table(path, key))?;
+    table.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+fn not_a_table(path: &Path, key: &str) -> SceneError {
+    SceneError::Schema {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        message: "a part of this key is a value, not a section".into(),
+    }
+}
+
+/// Deserialize a tree, reporting the dotted path of the first bad key.
+fn typed(tree: Value, path: &Path) -> Result<Scene, SceneError> {
+    serde_path_to_error::deserialize(tree).map_err(|e| {
+        let key = e.path().to_string();
+        SceneError::Schema {
+            path: path.to_path_buf(),
+            key: if key == "." {
+                "(top level)".into()
+            } else {
+                key
+            },
+            message: e.into_inner().to_string(),
+        }
+    })
+}
+
+impl Scene {
+    /// The same scene with the numeric value at `key` multiplied by `factor`
+    /// (used by the sensitivity study). Not validated: call
+    /// [`Scene::validate`] on the result.
+    pub fn with_scaled(&self, key: &str, factor: f64) -> Scene {
+        self.try_scaled(key, factor)
+            .expect("sensitivity keys are checked when the scene loads")
+    }
+
+    /// As [`Scene::with_scaled`], or why `key` cannot be scaled.
+    pub fn try_scaled(&self, key: &str, factor: f64) -> Result<Scene, String> {
+        let mut tree = Value::try_from(self).expect("a scene always serializes");
+        let mut node = &mut tree;
+        for part in key.split('.') {
+            node = node.get_mut(part).ok_or("no such key (or it is unset)")?;
+        }
+        let value = node
+            .as_float()
+            .or_else(|| node.as_integer().map(|i| i as f64));
+        let value = value.ok_or("only numeric keys can be perturbed")?;
+        *node = Value::Float(value * factor);
+        serde_path_to_error::deserialize(tree).map_err(|e| e.to_string())
+    }
+
+    /// Name for output files: `name`, else the file stem.
+    pub fn display_name(&self, path: &Path) -> String {
+        self.name.clone().unwrap_or_else(|| {
+            path.file_stem()
+                .map_or("scene".into(), |s| s.to_string_lossy().into_owned())
+        })
+    }
+}

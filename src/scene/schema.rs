@@ -1,0 +1,282 @@
+//! The scene schema. Every field is documented with its unit; defaults are
+//! the values of MODEL §1.
+
+use serde::{Deserialize, Serialize};
+
+/// Which device the scene describes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceKind {
+    /// Tripod T-body stepper (model A).
+    Tripod,
+    /// Two-stack stage rig (model B).
+    Stage,
+}
+
+/// A whole scene.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Name used for output files; defaults to the file stem.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The device.
+    pub device: DeviceKind,
+    /// Drive waveform.
+    pub drive: Drive,
+    /// Friction at the tip contacts.
+    pub friction: Friction,
+    /// Track (or stage base) orientation.
+    #[serde(default)]
+    pub track: Track,
+    /// Tripod parameters (device = "tripod").
+    #[serde(default)]
+    pub tripod: Tripod,
+    /// Stage parameters (device = "stage").
+    #[serde(default)]
+    pub stage: Stage,
+    /// Integration settings.
+    #[serde(default)]
+    pub simulation: Simulation,
+    /// Analysis settings.
+    #[serde(default)]
+    pub analysis: Analysis,
+}
+
+/// Waveform family.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaveformKind {
+    /// The C³ piecewise 5th-order waveform of MODEL §2.
+    Poly5,
+}
+
+/// Drive waveform (MODEL §2).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Drive {
+    /// Waveform family.
+    #[serde(default = "default_waveform")]
+    pub waveform: WaveformKind,
+    /// Frequency, Hz.
+    pub frequency: f64,
+    /// Skew `t_n/T`: fraction of the period spent on the rising stroke.
+    pub skew: f64,
+    /// Peak-to-peak tip amplitude, m.
+    pub amplitude: f64,
+    /// +1 or −1 (reverses the waveform, hence the motion).
+    #[serde(default = "one")]
+    pub direction: f64,
+    /// Phase of actuator 2 in periods, `ẏ₂(t) = ẏ₁(t + φT)`, 0 ≤ φ ≤ 1.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+/// Coulomb friction at the tip contacts.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Kinetic coefficient μ_k.
+    pub mu_k: f64,
+    /// Static coefficient μ_s ≥ μ_k.
+    pub mu_s: f64,
+}
+
+/// Track orientation.
+#[derive(Clone, Debug, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Track {
+    /// Tilt about the horizontal axis normal to y, rad; positive raises the
+    /// +y end, so motion toward +y goes uphill.
+    #[serde(default)]
+    pub tilt: f64,
+}
+
+/// How the tripod's tips move.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TipMode {
+    /// The tips follow the waveform exactly.
+    Kinematic,
+    /// The tips obey the modal leg dynamics driven by a voltage.
+    Voltage,
+}
+
+/// Feedforward input for voltage-driven tips.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+pub enum InputName {
+    /// `V_DC = y_p/K_DC`.
+    #[serde(rename = "dc")]
+    Dc,
+    /// `V_piezo`, dynamics inversion.
+    #[serde(rename = "inverse")]
+    Inverse,
+    /// `V_piezo + V_friction`.
+    #[serde(rename = "inverse+friction")]
+    InverseFriction,
+}
+
+/// Tripod T-body stepper (MODEL §1A).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tripod {
+    /// Total moving mass M_t, kg.
+    pub total_mass: f64,
+    /// Mass of one leg M_l, kg.
+    pub leg_mass: f64,
+    /// Tip motion: "kinematic" (prescribed) or "voltage".
+    pub tip: TipMode,
+    /// Feedforward input when `tip = "voltage"`.
+    pub input: InputName,
+    /// First bending mode of the legs.
+    pub leg: Leg,
+}
+
+impl Default for Tripod {
+    fn default() -> Self {
+        Tripod {
+            total_mass: 0.0276,
+            leg_mass: 0.00281,
+            tip: TipMode::Kinematic,
+            input: InputName::InverseFriction,
+            leg: Leg::default(),
+        }
+    }
+}
+
+/// First bending mode of a bimorph leg (MODEL §1A, §3).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Leg {
+    /// Natural frequency ω₁, rad/s.
+    pub omega: f64,
+    /// Damping ratio ζ₁.
+    pub zeta: f64,
+    /// Body-acceleration coupling K₁.
+    pub k1: f64,
+    /// Tip-force coupling K₂, 1/kg.
+    pub k2: f64,
+    /// Voltage gain K₃, m/(V s²).
+    pub k3: f64,
+}
+
+impl Default for Leg {
+    fn default() -> Self {
+        Leg {
+            omega: 1501.0,
+            zeta: 0.045,
+            k1: -1.57,
+            k2: 2.8e3,
+            k3: 5.22,
+        }
+    }
+}
+
+/// Two-stack stage rig (MODEL §1B).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stage {
+    /// Stage mass M, kg.
+    pub mass: f64,
+    /// Contact angle γ_c of the groove flanks from horizontal, rad.
+    pub contact_angle: f64,
+    /// Vertical load on each actuator [P₁, P₂], N; omitted = half the
+    /// stage's weight normal to the track each.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub preload: Option<[f64; 2]>,
+}
+
+impl Default for Stage {
+    fn default() -> Self {
+        Stage {
+            mass: 0.006,
+            contact_angle: 0.908,
+            preload: None,
+        }
+    }
+}
+
+/// Integration settings.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Simulation {
+    /// Drive cycles simulated from rest to reach the steady state.
+    pub max_cycles: usize,
+    /// Two consecutive cycles count as steady when their velocities differ
+    /// by at most this fraction of the tip-velocity range.
+    pub steady_tolerance: f64,
+    /// Output samples per drive cycle in the CSV time series.
+    pub samples_per_cycle: usize,
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Simulation {
+            max_cycles: 200,
+            steady_tolerance: 1e-9,
+            samples_per_cycle: 500,
+        }
+    }
+}
+
+/// Analysis settings (MODEL §5).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Analysis {
+    /// Initial velocities sampled per Poincaré map.
+    pub poincare_points: usize,
+    /// Offsets τ of the shifted maps, evenly spread over the period.
+    pub poincare_shifts: usize,
+    /// Velocity region [X_min, X_max] of the maps, m/s; omitted = the range
+    /// of the tip velocities over a period.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub poincare_region: Option<[f64; 2]>,
+    /// Settling threshold, fraction of the first cycle's distance.
+    pub settling_threshold: f64,
+    /// Relative parameter error of the sensitivity study (±).
+    pub sensitivity_step: f64,
+    /// Scene keys perturbed by the sensitivity study; omitted = the
+    /// device's defaults.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensitivity_keys: Option<Vec<String>>,
+}
+
+impl Default for Analysis {
+    fn default() -> Self {
+        Analysis {
+            poincare_points: 41,
+            poincare_shifts: 10,
+            poincare_region: None,
+            settling_threshold: 0.02,
+            sensitivity_step: 0.05,
+            sensitivity_keys: None,
+        }
+    }
+}
+
+impl Scene {
+    /// Keys perturbed by the sensitivity study.
+    pub fn sensitivity_keys(&self) -> Vec<String> {
+        if let Some(keys) = &self.analysis.sensitivity_keys {
+            return keys.clone();
+        }
+        let keys: &[&str] = match (self.device, self.tripod.tip) {
+            (DeviceKind::Tripod, TipMode::Voltage) => &[
+                "tripod.leg.omega",
+                "tripod.leg.zeta",
+                "tripod.total_mass",
+                "friction.mu_k",
+            ],
+            (DeviceKind::Tripod, TipMode::Kinematic) => &["tripod.total_mass", "friction.mu_k"],
+            (DeviceKind::Stage, _) => &["stage.mass", "friction.mu_k"],
+        };
+        keys.iter().map(|s| s.to_string()).collect()
+    }
+}
+
+fn default_waveform() -> WaveformKind {
+    WaveformKind::Poly5
+}
+fn one() -> f64 {
+    1.0
+}

@@ -1,0 +1,213 @@
+//! Physical validation of a typed scene. Each rule states what is allowed.
+
+use super::load::SceneError;
+use super::schema::{DeviceKind, Scene, TipMode};
+use crate::waveform::{Waveform, WaveformError};
+use std::path::Path;
+
+struct Checker<'a> {
+    path: &'a Path,
+}
+
+impl Checker<'_> {
+    fn check(&self, key: &str, value: f64, ok: bool, allowed: &str) -> Result<(), SceneError> {
+        if ok && value.is_finite() {
+            Ok(())
+        } else {
+            Err(SceneError::Invalid {
+                path: self.path.to_path_buf(),
+                key: key.to_string(),
+                value: value.to_string(),
+                allowed: allowed.to_string(),
+            })
+        }
+    }
+    fn positive(&self, key: &str, value: f64, unit: &str) -> Result<(), SceneError> {
+        self.check(
+            key,
+            value,
+            value > 0.0,
+            &format!("a finite number > 0 {unit}"),
+        )
+    }
+    fn count(&self, key: &str, value: usize, min: usize) -> Result<(), SceneError> {
+        self.check(
+            key,
+            value as f64,
+            value >= min,
+            &format!("an integer ≥ {min}"),
+        )
+    }
+}
+
+impl Scene {
+    /// Check every value against what the physics and the numerics allow.
+    pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
+        let c = Checker { path };
+        let d = &self.drive;
+        c.positive("drive.frequency", d.frequency, "Hz")?;
+        c.check(
+            "drive.skew",
+            d.skew,
+            d.skew >= 0.01 && d.skew <= 0.99,
+            "t_n/T between 0.01 and 0.99",
+        )?;
+        c.positive("drive.amplitude", d.amplitude, "m (peak-to-peak)")?;
+        c.check(
+            "drive.amplitude",
+            d.amplitude,
+            d.amplitude < 0.1,
+            "below 0.1 m: piezo strokes are µm to mm",
+        )?;
+        c.check(
+            "drive.direction",
+            d.direction,
+            d.direction == 1.0 || d.direction == -1.0,
+            "1 or -1",
+        )?;
+        c.check(
+            "drive.phase",
+            d.phase,
+            (0.0..=1.0).contains(&d.phase),
+            "a fraction of a period, 0 ≤ φ ≤ 1",
+        )?;
+        if let Err(WaveformError::Invalid {
+            name,
+            value,
+            allowed,
+        }) = Waveform::poly5(d.frequency, d.skew, d.amplitude)
+        {
+            c.check(&format!("drive.{name}"), value, false, allowed)?;
+        }
+        let f = &self.friction;
+        c.positive("friction.mu_k", f.mu_k, "")?;
+        c.check(
+            "friction.mu_s",
+            f.mu_s,
+            f.mu_s >= f.mu_k,
+            &format!("μ_s ≥ μ_k = {}", f.mu_k),
+        )?;
+        c.check(
+            "track.tilt",
+            self.track.tilt,
+            self.track.tilt.abs() < std::f64::consts::FRAC_PI_2,
+            "|tilt| < π/2 rad",
+        )?;
+        match self.device {
+            DeviceKind::Tripod => self.validate_tripod(&c),
+            DeviceKind::Stage => self.validate_stage(&c),
+        }?;
+        self.validate_numerics(&c)?;
+        for key in self.sensitivity_keys() {
+            if let Err(why) = self.try_scaled(&key, 1.0) {
+                return Err(SceneError::Invalid {
+                    path: path.to_path_buf(),
+                    key: "analysis.sensitivity_keys".into(),
+                    value: format!("\"{key}\""),
+                    allowed: format!("numeric scene keys ({why})"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_tripod(&self, c: &Checker) -> Result<(), SceneError> {
+        let t = &self.tripod;
+        c.positive("tripod.total_mass", t.total_mass, "kg")?;
+        c.check(
+            "tripod.leg_mass",
+            t.leg_mass,
+            t.leg_mass > 0.0 && 3.0 * t.leg_mass < t.total_mass,
+            &format!("0 < 3 × leg_mass < total_mass = {} kg", t.total_mass),
+        )?;
+        if t.tip == TipMode::Voltage {
+            let l = &t.leg;
+            c.positive("tripod.leg.omega", l.omega, "rad/s")?;
+            c.check(
+                "tripod.leg.zeta",
+                l.zeta,
+                l.zeta >= 0.0,
+                "a damping ratio ≥ 0",
+            )?;
+            c.check("tripod.leg.k1", l.k1, true, "a finite number")?;
+            c.check("tripod.leg.k2", l.k2, true, "a finite number")?;
+            c.check(
+                "tripod.leg.k3",
+                l.k3,
+                l.k3 != 0.0,
+                "a finite, non-zero gain in m/(V s²)",
+            )?;
+            let factor = 1.0 + l.k1 + l.k2 * t.total_mass / 3.0;
+            c.check(
+                "tripod.leg.k2",
+                l.k2,
+                factor > 0.0,
+                &format!("1 + K₁ + K₂ M_t/3 > 0 (the stick phase's inertia); it is {factor}"),
+            )?;
+        }
+        Ok(())
+    }
+
+    fn validate_stage(&self, c: &Checker) -> Result<(), SceneError> {
+        let s = &self.stage;
+        c.positive("stage.mass", s.mass, "kg")?;
+        c.check(
+            "stage.contact_angle",
+            s.contact_angle,
+            s.contact_angle > 0.0 && s.contact_angle <= std::f64::consts::FRAC_PI_2,
+            "0 < γ_c ≤ π/2 rad (angle of the contact normal from horizontal)",
+        )?;
+        if let Some(p) = s.preload {
+            for (i, load) in p.iter().enumerate() {
+                c.check(
+                    &format!("stage.preload[{i}]"),
+                    *load,
+                    *load >= 0.0,
+                    "a load ≥ 0 N",
+                )?;
+            }
+            c.check(
+                "stage.preload",
+                p[0] + p[1],
+                p[0] + p[1] > 0.0,
+                "at least one actuator carrying load",
+            )?;
+        }
+        Ok(())
+    }
+
+    fn validate_numerics(&self, c: &Checker) -> Result<(), SceneError> {
+        let s = &self.simulation;
+        c.count("simulation.max_cycles", s.max_cycles, 3)?;
+        c.check(
+            "simulation.steady_tolerance",
+            s.steady_tolerance,
+            s.steady_tolerance > 0.0 && s.steady_tolerance < 1.0,
+            "a fraction between 0 and 1",
+        )?;
+        c.count("simulation.samples_per_cycle", s.samples_per_cycle, 16)?;
+        let a = &self.analysis;
+        c.count("analysis.poincare_points", a.poincare_points, 3)?;
+        c.count("analysis.poincare_shifts", a.poincare_shifts, 1)?;
+        if let Some([lo, hi]) = a.poincare_region {
+            c.check(
+                "analysis.poincare_region",
+                hi - lo,
+                lo.is_finite() && hi > lo,
+                "[X_min, X_max] with X_min < X_max, m/s",
+            )?;
+        }
+        c.check(
+            "analysis.settling_threshold",
+            a.settling_threshold,
+            a.settling_threshold > 0.0 && a.settling_threshold < 1.0,
+            "a fraction between 0 and 1",
+        )?;
+        c.check(
+            "analysis.sensitivity_step",
+            a.sensitivity_step,
+            a.sensitivity_step > 0.0 && a.sensitivity_step < 0.5,
+            "a relative change between 0 and 0.5",
+        )
+    }
+}

@@ -1,0 +1,35 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use piezostep::analysis::{CycleMetrics, SteadyState};
+use piezostep::job::{scene_device, steady_metrics};
+use piezostep::rom::Device;
+use piezostep::scene::{load_scene, Scene};
+use std::path::{Path, PathBuf};
+
+/// Path of a shipped scene.
+pub fn scene_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(name)
+}
+
+/// A shipped scene with overrides.
+pub fn scene(name: &str, sets: &[&str]) -> Scene {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    load_scene(&scene_path(name), &sets).expect("shipped scene loads")
+}
+
+/// Device, steady state and metrics of a shipped scene with overrides.
+pub fn steady(name: &str, sets: &[&str]) -> (Device, SteadyState, CycleMetrics) {
+    let sc = scene(name, sets);
+    let (device, _) = scene_device(&sc).expect("device builds");
+    let (s, m) = steady_metrics(&device, &sc).expect("simulation runs");
+    assert!(s.converged, "{name} {sets:?} did not reach a steady state");
+    (device, s, m)
+}
+
+/// |a − b| ≤ rel · |b|.
+pub fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * b.abs()
+}
