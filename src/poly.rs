@@ -255,41 +255,91 @@ impl Poly {
         }
     }
 
-    /// Root in the monotone bracket `[a, b]` (signs differ), Illinois method.
-    fn refine(&self, mut a: f64, mut b: f64) -> f64 {
+    /// Root in the monotone bracket `[a, b]` (signs differ).
+    fn refine(&self, mut a: f64, b: f64) -> f64 {
         let mut fa = self.eval(a);
-        let mut fb = self.eval(b);
         if fa == 0.0 {
             // `a` is an exact root from the previous interval: nudge inward.
             a += (b - a) * 1e-15;
             fa = self.eval(a);
         }
-        let mut side = 0i8;
-        for _ in 0..200 {
-            let x = (a * fb - b * fa) / (fb - fa);
-            let x = if x > a && x < b { x } else { 0.5 * (a + b) };
-            let fx = self.eval(x);
-            if fx == 0.0 || (b - a) <= 2.0 * f64::EPSILON * a.abs().max(b.abs()) {
-                return x;
-            }
-            if fx.signum() == fb.signum() {
-                b = x;
-                fb = fx;
-                if side == -1 {
-                    fa *= 0.5;
-                }
-                side = -1;
-            } else {
-                a = x;
-                fa = fx;
-                if side == 1 {
-                    fb *= 0.5;
-                }
-                side = 1;
-            }
-        }
-        0.5 * (a + b)
+        let tol = 2.0 * f64::EPSILON * a.abs().max(b.abs());
+        illinois(
+            |x| self.eval(x),
+            Bracket {
+                a,
+                fa,
+                b,
+                fb: self.eval(b),
+            },
+            tol,
+        )
+        .root()
     }
+}
+
+/// A sign-change bracket: `f(a)` and `f(b)` have opposite signs (or one is 0).
+#[derive(Clone, Copy, Debug)]
+pub struct Bracket {
+    /// One end.
+    pub a: f64,
+    /// `f(a)`.
+    pub fa: f64,
+    /// The other end.
+    pub b: f64,
+    /// `f(b)`.
+    pub fb: f64,
+}
+
+impl Bracket {
+    /// Best estimate of the root: an exact zero, else the secant point.
+    pub fn root(&self) -> f64 {
+        if self.fb == 0.0 {
+            return self.b;
+        }
+        if self.fa == 0.0 {
+            return self.a;
+        }
+        let x = (self.a * self.fb - self.b * self.fa) / (self.fb - self.fa);
+        x.clamp(self.a.min(self.b), self.a.max(self.b))
+    }
+}
+
+/// Shrink a sign-change bracket of `f` with the Illinois variant of regula
+/// falsi (superlinear, never leaves the bracket) until its width is at most
+/// `tol` or `f` vanishes. Used for polynomial roots, Poincaré fixed points
+/// and switching instants of the integrated tip model.
+pub fn illinois(mut f: impl FnMut(f64) -> f64, mut br: Bracket, tol: f64) -> Bracket {
+    let mut side = 0i8;
+    for _ in 0..200 {
+        if br.fa == 0.0 || br.fb == 0.0 || (br.b - br.a).abs() <= tol {
+            break;
+        }
+        let x = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
+        let (lo, hi) = (br.a.min(br.b), br.a.max(br.b));
+        let x = if x > lo && x < hi {
+            x
+        } else {
+            0.5 * (br.a + br.b)
+        };
+        let fx = f(x);
+        if fx.signum() == br.fb.signum() {
+            br.b = x;
+            br.fb = fx;
+            if side == -1 {
+                br.fa *= 0.5;
+            }
+            side = -1;
+        } else {
+            br.a = x;
+            br.fa = fx;
+            if side == 1 {
+                br.fb *= 0.5;
+            }
+            side = 1;
+        }
+    }
+    br
 }
 
 /// Up to five roots, ascending, stored inline.

@@ -2,10 +2,8 @@
 
 mod common;
 
-use common::{close, scene, steady};
-use piezostep::analysis::cycle_metrics;
+use common::{close, mean_velocity_exact_and_fixed_step, scene, steady};
 use piezostep::job::stage_params;
-use piezostep::rom::reference::fixed_step;
 use piezostep::rom::stage::{
     half_period_velocity, stage_system, time_fraction_above, wedge_factor,
 };
@@ -201,16 +199,10 @@ fn event_driven_agrees_with_fixed_step_at_dt_1e_7() {
     for sets in cases {
         let sc = scene("stage.toml", &sets);
         let sys = stage_system(&stage_params(&sc).unwrap());
-        let cycles = 40;
-        let period = sys.period();
-        let exact = simulate(&sys, 0.0, cycles as f64 * period, 0.0).unwrap();
-        let m = cycle_metrics(&exact, (cycles - 1) as f64 * period, period);
-        let r = fixed_step(&sys, cycles, 1e-7);
-        let v_ref = (r.position[cycles] - r.position[cycles - 1]) / period;
+        let (exact, v_ref) = mean_velocity_exact_and_fixed_step(&sys, 40, 1e-7);
         assert!(
-            close(v_ref, m.mean_velocity, 1e-3),
-            "{sets:?}: {v_ref} vs {}",
-            m.mean_velocity
+            close(v_ref, exact, 1e-3),
+            "{sets:?}: fixed-step {v_ref} vs event-driven {exact}"
         );
     }
 }

@@ -4,10 +4,8 @@
 
 mod common;
 
-use common::{close, scene, steady};
-use piezostep::analysis::cycle_metrics;
+use common::{close, mean_velocity_exact_and_fixed_step, scene, steady};
 use piezostep::job::stepper_params;
-use piezostep::rom::reference::fixed_step;
 use piezostep::rom::stepper::{stepper_system, velocity_oscillation_bound};
 use piezostep::rom::{simulate, Motion, GRAVITY};
 
@@ -159,16 +157,10 @@ fn event_driven_agrees_with_fixed_step_at_dt_1e_7() {
     ] {
         let sc = scene("tripod.toml", &sets);
         let sys = stepper_system(&stepper_params(&sc).unwrap());
-        let cycles = 30;
-        let period = sys.period();
-        let exact = simulate(&sys, 0.0, cycles as f64 * period, 0.0).unwrap();
-        let m = cycle_metrics(&exact, (cycles - 1) as f64 * period, period);
-        let reference = fixed_step(&sys, cycles, 1e-7);
-        let v_ref = (reference.position[cycles] - reference.position[cycles - 1]) / period;
+        let (exact, v_ref) = mean_velocity_exact_and_fixed_step(&sys, 30, 1e-7);
         assert!(
-            close(v_ref, m.mean_velocity, 1e-3),
-            "{sets:?}: fixed-step {v_ref} vs event-driven {}",
-            m.mean_velocity
+            close(v_ref, exact, 1e-3),
+            "{sets:?}: fixed-step {v_ref} vs event-driven {exact}"
         );
     }
 }

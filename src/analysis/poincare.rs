@@ -4,6 +4,7 @@
 //! sampled region. Shifted maps (several offsets `τ` in the period) give the
 //! slowest rate `γ*` over the whole period.
 
+use crate::poly::{illinois, Bracket};
 use crate::rom::{Device, IntegrationError, Trajectory};
 use thiserror::Error;
 
@@ -104,42 +105,30 @@ fn fixed_point(
             hi: samples[samples.len() - 1].0,
         });
     };
-    let (mut a, mut ga) = (w[0].0, g(&w[0]));
-    let (mut b, mut gb) = (w[1].0, g(&w[1]));
-    if ga == 0.0 {
-        return Ok(a);
-    }
+    let (a, b) = (w[0].0, w[1].0);
     let tol = 1e-14 * (b - a).abs().max(a.abs().max(b.abs()) * 1e-2);
-    let mut side = 0i8;
-    for _ in 0..200 {
-        if gb == 0.0 || (b - a).abs() <= tol {
-            break;
+    let mut failure = None;
+    let g_of = |x: f64| match image(device, reference, tau, x) {
+        Ok(p) => p - x,
+        Err(e) => {
+            failure.get_or_insert(e);
+            0.0
         }
-        let m = (a * gb - b * ga) / (gb - ga);
-        let m = if m > a && m < b { m } else { 0.5 * (a + b) };
-        let gm = image(device, reference, tau, m)? - m;
-        if gm > 0.0 {
-            a = m;
-            ga = gm;
-            if side == 1 {
-                gb *= 0.5;
-            }
-            side = 1;
-        } else {
-            b = m;
-            gb = gm;
-            if side == -1 {
-                ga *= 0.5;
-            }
-            side = -1;
-        }
+    };
+    let br = illinois(
+        g_of,
+        Bracket {
+            a,
+            fa: g(&w[0]),
+            b,
+            fb: g(&w[1]),
+        },
+        tol,
+    );
+    match failure {
+        Some(e) => Err(e.into()),
+        None => Ok(br.root()),
     }
-    Ok(if gb == 0.0 {
-        b
-    } else {
-        (a * gb - b * ga) / (gb - ga)
-    }
-    .clamp(a.min(b), a.max(b)))
 }
 
 /// Maps at `shifts` offsets evenly spread over the period (τ = kT/shifts).

@@ -20,6 +20,7 @@ use super::ode::{dopri5_step, error_norm};
 use super::stepper::{stepper_system, StepperParams};
 use super::system::{ContactState, FrictionSystem};
 use super::trajectory::{BodyState, IntegratedStep, Motion, Segment, Trajectory};
+use crate::poly::{illinois, Bracket};
 use crate::waveform::Waveform;
 
 /// First bending mode of a bimorph leg (mode shape normalised so `Y₁(L) = 1`).
@@ -366,32 +367,14 @@ impl VoltageStepper {
         if g_end > 0.0 {
             return (h, x_end, false);
         }
-        let (mut a, mut ga) = (0.0, self.switch_function(mode, t, x).max(f64::MIN_POSITIVE));
-        let (mut b, mut gb) = (h, g_end);
-        let mut side = 0i8;
-        for _ in 0..100 {
-            let m = (a * gb - b * ga) / (gb - ga);
-            let m = if m > a && m < b { m } else { 0.5 * (a + b) };
-            let (gm, _) = g(m);
-            if gm > 0.0 {
-                a = m;
-                ga = gm;
-                if side == 1 {
-                    gb *= 0.5;
-                }
-                side = 1;
-            } else {
-                b = m;
-                gb = gm;
-                if side == -1 {
-                    ga *= 0.5;
-                }
-                side = -1;
-            }
-            if b - a <= 1e-13 * h.max(f64::MIN_POSITIVE) {
-                break;
-            }
-        }
+        let start = Bracket {
+            a: 0.0,
+            fa: self.switch_function(mode, t, x).max(f64::MIN_POSITIVE),
+            b: h,
+            fb: g_end,
+        };
+        // Keep the end just past the switch (g ≤ 0), so the new mode starts there.
+        let b = illinois(|hh| g(hh).0, start, 1e-13 * h.max(f64::MIN_POSITIVE)).b;
         let (_, xb) = g(b);
         (b, xb, true)
     }

@@ -33,3 +33,20 @@ pub fn steady(name: &str, sets: &[&str]) -> (Device, SteadyState, CycleMetrics) 
 pub fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs()
 }
+
+/// Steady mean velocity of the last of `cycles` periods from rest: exact
+/// (event-driven) and fixed-step at `dt`.
+pub fn mean_velocity_exact_and_fixed_step(
+    sys: &piezostep::rom::FrictionSystem,
+    cycles: usize,
+    dt: f64,
+) -> (f64, f64) {
+    let period = sys.period();
+    let exact = piezostep::rom::simulate(sys, 0.0, cycles as f64 * period, 0.0).unwrap();
+    let m = piezostep::analysis::cycle_metrics(&exact, (cycles - 1) as f64 * period, period);
+    let r = piezostep::rom::reference::fixed_step(sys, cycles, dt);
+    (
+        m.mean_velocity,
+        (r.position[cycles] - r.position[cycles - 1]) / period,
+    )
+}
