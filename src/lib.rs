@@ -14,7 +14,9 @@
 
 pub mod analysis;
 pub mod cli;
+pub mod engine;
 pub mod job;
+pub mod model;
 pub mod poly;
 pub mod record;
 pub mod rom;

@@ -5,6 +5,7 @@
 pub mod metrics;
 pub mod poincare;
 pub mod sensitivity;
+pub mod series;
 pub mod settling;
 pub mod steady;
 pub mod sticking;

@@ -2,8 +2,10 @@
 //! and output formatting. It holds no physics: every number comes from
 //! [`crate::job`].
 
+mod inspect;
 mod poincare;
 mod rom;
+mod run;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -51,6 +53,14 @@ pub enum Command {
         #[arg(long)]
         points: Option<usize>,
     },
+    /// Run the 3-D engine (Rapier) on a scene and compare with its
+    /// reduced-order model.
+    Run(SceneArgs),
+    /// Print a URDF model's link/joint tree, masses and drivable joints.
+    Inspect {
+        /// URDF file, e.g. models/tripod_stepper.urdf.
+        model: PathBuf,
+    },
 }
 
 /// A failure with its exit code: 2 for unusable input, 1 for anything else.
@@ -66,7 +76,11 @@ impl From<crate::job::JobError> for Failure {
     fn from(e: crate::job::JobError) -> Self {
         use crate::job::JobError;
         let code = match e {
-            JobError::Scene(_) | JobError::Waveform(_) => 2,
+            JobError::Scene(_)
+            | JobError::Waveform(_)
+            | JobError::Urdf(_)
+            | JobError::Build(_)
+            | JobError::Engine(_) => 2,
             _ => 1,
         };
         Failure {
@@ -96,6 +110,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Rom(args) => rom::run(&args),
         Command::Poincare { args, points } => poincare::run(&args, points),
+        Command::Inspect { model } => inspect::run(&model),
+        Command::Run(args) => run::run(&args),
     }
 }
 

@@ -129,3 +129,69 @@ pub fn write_poincare(path: &Path, maps: &[PoincareMap]) -> io::Result<()> {
     }
     w.flush()
 }
+
+/// Write the moving body's state every `every` steps: `t, x, y, z` (m,
+/// centre of mass), `vx, vy, vz` (m/s), `yaw, pitch, roll` (rad).
+pub fn write_engine_body(
+    path: &Path,
+    run: &crate::engine::EngineRun,
+    every: usize,
+) -> io::Result<()> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
+    w.write_record(["t", "x", "y", "z", "vx", "vy", "vz", "yaw", "pitch", "roll"])
+        .map_err(csv_error)?;
+    for r in run.records.iter().step_by(every.max(1)) {
+        let row = [
+            r.t,
+            r.position[0],
+            r.position[1],
+            r.position[2],
+            r.velocity[0],
+            r.velocity[1],
+            r.velocity[2],
+            r.attitude[0],
+            r.attitude[1],
+            r.attitude[2],
+        ];
+        w.write_record(row.iter().map(|x| format!("{x:e}")))
+            .map_err(csv_error)?;
+    }
+    w.flush()
+}
+
+/// Write the sampled contacts: `t, contact, name, normal` (N), `fx, fy, fz`
+/// (friction on the tip's body, N), `slide_x, slide_y, slide_z` (m/s),
+/// `stick` (1/0), `x, y, z` (contact point, m).
+pub fn write_engine_contacts(path: &Path, run: &crate::engine::EngineRun) -> io::Result<()> {
+    let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
+    let header = [
+        "t", "contact", "name", "normal", "fx", "fy", "fz", "slide_x", "slide_y", "slide_z",
+        "stick", "x", "y", "z",
+    ];
+    w.write_record(header).map_err(csv_error)?;
+    for (k, samples) in &run.contacts {
+        let t = run.records[*k].t;
+        for (i, s) in samples
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| run.contact_touched[*i])
+        {
+            let mut row = vec![
+                format!("{t:e}"),
+                (i + 1).to_string(),
+                run.contact_names[i].clone(),
+                format!("{:e}", s.normal_force),
+            ];
+            row.extend(
+                s.friction
+                    .iter()
+                    .chain(&s.sliding)
+                    .map(|x| format!("{x:e}")),
+            );
+            row.push(if s.stick { "1".into() } else { "0".into() });
+            row.extend(s.point.iter().map(|x| format!("{x:e}")));
+            w.write_record(&row).map_err(csv_error)?;
+        }
+    }
+    w.flush()
+}

@@ -4,5 +4,8 @@
 mod csv_out;
 mod summary;
 
-pub use csv_out::{write_poincare, write_switches, write_timeseries, TimeSeriesSpec};
+pub use csv_out::{
+    write_engine_body, write_engine_contacts, write_poincare, write_switches, write_timeseries,
+    TimeSeriesSpec,
+};
 pub use summary::{MapSummary, Summary};

@@ -41,6 +41,71 @@ pub struct Scene {
     /// Analysis settings.
     #[serde(default)]
     pub analysis: Analysis,
+    /// 3-D engine settings (`piezostep run`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engine: Option<Engine>,
+}
+
+/// The 3-D engine (MODEL §6): URDF model, actuated joints, solver settings.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Engine {
+    /// URDF file, relative to the scene file.
+    pub model: String,
+    /// Prismatic joints driven as actuators.
+    pub actuators: Vec<String>,
+    /// Signal (1 or 2) driving each actuator; omitted = all 1 for the
+    /// tripod (one signal), 1, 2, … for the stage.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub signals: Option<Vec<u32>>,
+    /// Time step, s (at most T/200 of the drive period).
+    pub dt: f64,
+    /// Drive cycles simulated; the last one is analysed.
+    #[serde(default = "default_engine_cycles")]
+    pub cycles: usize,
+    /// Time the device rests on its contacts before driving, s.
+    #[serde(default = "default_settle")]
+    pub settle_time: f64,
+    /// Velocity solver iterations (substeps) per step.
+    #[serde(default = "default_iterations")]
+    pub solver_iterations: usize,
+    /// Contact spring natural frequency, Hz.
+    #[serde(default = "default_contact_frequency")]
+    pub contact_frequency: f64,
+    /// Contact spring damping ratio.
+    #[serde(default = "one")]
+    pub contact_damping: f64,
+    /// Write every N-th step to the CSV time series.
+    #[serde(default = "default_log_every")]
+    pub log_every: usize,
+    /// Wear: friction multiplier per actuator (1 = new).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_scale: Option<Vec<f64>>,
+    /// Wear: sphere-radius multiplier per actuator (1 = new).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_scale: Option<Vec<f64>>,
+    /// Extra point mass on the moving body, kg.
+    #[serde(default)]
+    pub payload_mass: f64,
+    /// Offset of the payload from the moving body's centre of mass, m.
+    #[serde(default)]
+    pub payload_offset: [f64; 3],
+}
+
+fn default_engine_cycles() -> usize {
+    20
+}
+fn default_settle() -> f64 {
+    0.02
+}
+fn default_iterations() -> usize {
+    4
+}
+fn default_contact_frequency() -> f64 {
+    3000.0
+}
+fn default_log_every() -> usize {
+    10
 }
 
 /// Waveform family.
@@ -90,6 +155,10 @@ pub struct Track {
     /// +y end, so motion toward +y goes uphill.
     #[serde(default)]
     pub tilt: f64,
+    /// Roll about the y axis, rad; positive raises the +x side (3-D engine
+    /// only: the 1-D models have no lateral direction).
+    #[serde(default)]
+    pub roll: f64,
 }
 
 /// How the tripod's tips move.

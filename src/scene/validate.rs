@@ -1,7 +1,7 @@
 //! Physical validation of a typed scene. Each rule states what is allowed.
 
 use super::load::SceneError;
-use super::schema::{DeviceKind, Scene, TipMode};
+use super::schema::{DeviceKind, Engine, Scene, TipMode};
 use crate::waveform::{Waveform, WaveformError};
 use std::path::Path;
 
@@ -98,6 +98,9 @@ impl Scene {
             DeviceKind::Stage => self.validate_stage(&c),
         }?;
         self.validate_numerics(&c)?;
+        if let Some(e) = &self.engine {
+            self.validate_engine(&c, e)?;
+        }
         for key in self.sensitivity_keys() {
             if let Err(why) = self.try_scaled(&key, 1.0) {
                 return Err(SceneError::Invalid {
@@ -172,6 +175,98 @@ impl Scene {
                 p[0] + p[1] > 0.0,
                 "at least one actuator carrying load",
             )?;
+        }
+        Ok(())
+    }
+
+    fn validate_engine(&self, c: &Checker, e: &Engine) -> Result<(), SceneError> {
+        let period = 1.0 / self.drive.frequency;
+        c.positive("engine.dt", e.dt, "s")?;
+        c.check(
+            "engine.dt",
+            e.dt,
+            e.dt <= period / 200.0,
+            &format!(
+                "at most T/200 = {:e} s for drive.frequency = {} Hz (the waveform needs ≥ 200 steps per period)",
+                period / 200.0,
+                self.drive.frequency
+            ),
+        )?;
+        c.count("engine.cycles", e.cycles, 2)?;
+        c.check(
+            "engine.settle_time",
+            e.settle_time,
+            e.settle_time >= 0.0,
+            "a time ≥ 0 s",
+        )?;
+        c.count("engine.solver_iterations", e.solver_iterations, 1)?;
+        c.positive("engine.contact_frequency", e.contact_frequency, "Hz")?;
+        c.positive("engine.contact_damping", e.contact_damping, "")?;
+        c.count("engine.log_every", e.log_every, 1)?;
+        c.check(
+            "engine.payload_mass",
+            e.payload_mass,
+            e.payload_mass >= 0.0,
+            "a mass ≥ 0 kg",
+        )?;
+        for (i, x) in e.payload_offset.iter().enumerate() {
+            c.check(
+                &format!("engine.payload_offset[{i}]"),
+                *x,
+                x.abs() < 1.0,
+                "an offset within ±1 m",
+            )?;
+        }
+        c.check(
+            "track.roll",
+            self.track.roll,
+            self.track.roll.abs() < std::f64::consts::FRAC_PI_2,
+            "|roll| < π/2 rad",
+        )?;
+        let n = e.actuators.len();
+        c.check(
+            "engine.actuators",
+            n as f64,
+            n > 0,
+            "at least one prismatic joint name",
+        )?;
+        let per_actuator: [(&str, Option<&Vec<f64>>); 2] = [
+            ("engine.friction_scale", e.friction_scale.as_ref()),
+            ("engine.radius_scale", e.radius_scale.as_ref()),
+        ];
+        for (key, list) in per_actuator {
+            if let Some(list) = list {
+                c.check(
+                    key,
+                    list.len() as f64,
+                    list.len() == n,
+                    &format!("one value per actuator ({n})"),
+                )?;
+                for (i, x) in list.iter().enumerate() {
+                    c.check(
+                        &format!("{key}[{i}]"),
+                        *x,
+                        *x > 0.0 && *x <= 2.0,
+                        "a factor in (0, 2]",
+                    )?;
+                }
+            }
+        }
+        if let Some(sig) = &e.signals {
+            c.check(
+                "engine.signals",
+                sig.len() as f64,
+                sig.len() == n,
+                &format!("one signal per actuator ({n})"),
+            )?;
+            for (i, s) in sig.iter().enumerate() {
+                c.check(
+                    &format!("engine.signals[{i}]"),
+                    *s as f64,
+                    *s == 1 || *s == 2,
+                    "1 or 2",
+                )?;
+            }
         }
         Ok(())
     }

@@ -1,5 +1,8 @@
-//! The reduced-order job: scene → device → steady state → analysis. This is
-//! what `piezostep rom` and `piezostep poincare` run; the CLI only formats.
+//! The jobs the commands run; the CLI only formats. Here the reduced-order
+//! job (scene → device → steady state → analysis, `piezostep rom` and
+//! `poincare`); [`engine`] holds the 3-D job (`piezostep run`).
+
+pub mod engine;
 
 use crate::analysis::{
     self, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState, StickingSets,
@@ -31,6 +34,15 @@ pub enum JobError {
     /// The Poincaré analysis failed.
     #[error("Poincaré analysis failed: {0}")]
     Poincare(#[from] analysis::poincare::PoincareError),
+    /// The URDF model is unusable.
+    #[error(transparent)]
+    Urdf(#[from] crate::model::UrdfError),
+    /// The model cannot be built into the engine.
+    #[error(transparent)]
+    Build(#[from] crate::engine::build::BuildError),
+    /// The scene does not describe a 3-D run.
+    #[error("{0}")]
+    Engine(String),
 }
 
 /// The drive waveform of actuator 1.

@@ -1,0 +1,119 @@
+//! The MODEL §5 quantities for a uniformly sampled run (the 3-D engine):
+//! the last drive cycle is the steady one; the Poincaré contraction cannot be
+//! sampled (one 3-D run per initial velocity), so it is *observed* from the
+//! run from rest as the per-cycle decay of the distance to the steady cycle.
+
+use super::metrics::CycleMetrics;
+
+/// Velocity samples `v[k]` at `t = k dt`, positions `y[k]`, and per-sample
+/// stick flags of each contact (`stick[k]` bit i).
+pub struct Series<'a> {
+    /// Step, s.
+    pub dt: f64,
+    /// Drive period, s.
+    pub period: f64,
+    /// Position along y, m.
+    pub y: &'a [f64],
+    /// Velocity along y, m/s.
+    pub v: &'a [f64],
+    /// Stick bitmask per sample (sample 0 excluded: `stick[k]` is sample k + 1).
+    pub stick: &'a [u64],
+    /// Number of contacts.
+    pub contacts: usize,
+}
+
+/// Observed settling and contraction of a run from rest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObservedSettling {
+    /// κ: first cycle (1-based) within `threshold` of cycle 1's distance.
+    pub cycles: Option<usize>,
+    /// Median of the per-cycle ratios `d_{k+1}/d_k` before κ (observed γ).
+    pub rate: f64,
+    /// Largest of those ratios (observed γ*).
+    pub worst_rate: f64,
+    /// Sup-norm distance of each cycle from the last one, m/s.
+    pub distances: Vec<f64>,
+}
+
+impl Series<'_> {
+    /// Samples per drive period.
+    pub fn steps_per_cycle(&self) -> usize {
+        (self.period / self.dt).round() as usize
+    }
+
+    fn cycles(&self) -> usize {
+        (self.v.len() - 1) / self.steps_per_cycle()
+    }
+
+    /// Metrics of the last full cycle.
+    pub fn last_cycle(&self) -> CycleMetrics {
+        let n = self.steps_per_cycle();
+        let end = self.cycles() * n;
+        let start = end - n;
+        let mean = (self.y[end] - self.y[start]) / self.period;
+        let window = start..=end;
+        let (lo, hi) = self.v[window.clone()]
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let detrended = window
+            .clone()
+            .map(|k| self.y[k] - mean * (k - start) as f64 * self.dt);
+        let (ylo, yhi) = detrended.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        let masks = &self.stick[start..end];
+        let any = masks.iter().filter(|&&m| m != 0).count() as f64 / n as f64;
+        let per = (0..self.contacts)
+            .map(|i| masks.iter().filter(|&&m| m >> i.min(63) & 1 == 1).count() as f64 / n as f64)
+            .collect();
+        CycleMetrics {
+            mean_velocity: mean,
+            p2p_velocity: hi - lo,
+            p2p_position: yhi - ylo,
+            stick_fraction: any,
+            contact_stick_fraction: per,
+        }
+    }
+
+    /// Velocity at the start of the last cycle (the fixed point of the
+    /// period map at τ = 0), m/s.
+    pub fn fixed_point(&self) -> f64 {
+        let n = self.steps_per_cycle();
+        self.v[(self.cycles() - 1) * n]
+    }
+
+    /// Settling toward the last cycle, with the observed decay rates.
+    pub fn settling(&self, threshold: f64) -> ObservedSettling {
+        let n = self.steps_per_cycle();
+        let cycles = self.cycles();
+        let last = (cycles - 1) * n;
+        let distances: Vec<f64> = (0..cycles)
+            .map(|c| {
+                (0..=n)
+                    .map(|k| (self.v[c * n + k] - self.v[last + k]).abs())
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        let kappa = distances
+            .iter()
+            .position(|&d| d <= threshold * distances[0])
+            .map(|k| k + 1);
+        let upto = kappa.unwrap_or(cycles).max(2);
+        let mut ratios: Vec<f64> = distances[..upto]
+            .windows(2)
+            .filter(|w| w[0] > 0.0)
+            .map(|w| w[1] / w[0])
+            .collect();
+        ratios.sort_by(f64::total_cmp);
+        let rate = ratios.get(ratios.len() / 2).copied().unwrap_or(0.0);
+        let worst_rate = ratios.last().copied().unwrap_or(0.0);
+        ObservedSettling {
+            cycles: kappa,
+            rate,
+            worst_rate,
+            distances,
+        }
+    }
+}

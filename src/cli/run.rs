@@ -1,0 +1,89 @@
+//! `piezostep run SCENE`: the 3-D engine with CSV/JSON output and the
+//! reduced-order comparison.
+
+use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use crate::job::engine::{run_3d, CoreSummary, EngineSummary};
+use crate::record::{write_engine_body, write_engine_contacts};
+use crate::scene::load_scene;
+
+pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
+    let scene = load_scene(&args.scene, &args.sets)?;
+    let name = scene.display_name(&args.scene);
+    let bar = progress_bar(args, 1000);
+    bar.set_message("3-D engine");
+    let report = run_3d(&scene, &args.scene, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    bar.finish_and_clear();
+    let dir = output_dir(args, &name)?;
+    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
+    write_engine_body(&dir.join("engine_body.csv"), &report.run, log_every)?;
+    write_engine_contacts(&dir.join("engine_contacts.csv"), &report.run)?;
+    let json = serde_json::to_string_pretty(&report.summary).expect("summary serializes");
+    std::fs::write(dir.join("engine_summary.json"), &json)?;
+    if args.json {
+        println!("{json}");
+    } else {
+        print_human(&report.summary, &dir);
+    }
+    Ok(())
+}
+
+fn print_human(s: &EngineSummary, dir: &std::path::Path) {
+    println!(
+        "piezostep run — scene '{}', model {} ({} steps of {:e} s in {:.1} s)",
+        s.scene, s.model, s.steps, s.dt, s.wall_time
+    );
+    let rel = |k: &str| {
+        s.relative_error
+            .get(k)
+            .map_or(String::from("—"), |e| format!("{:+.2} %", e * 100.0))
+    };
+    let rom = |f: &dyn Fn(&CoreSummary) -> String| s.rom.as_ref().map_or("—".to_string(), f);
+    println!("                    3-D                ROM                difference");
+    let c = &s.core;
+    println!(
+        "  mean velocity     {:<18} {:<18} {}",
+        mm_s(c.mean_velocity),
+        rom(&|r| mm_s(r.mean_velocity)),
+        rel("mean_velocity")
+    );
+    println!(
+        "  p2p velocity      {:<18} {:<18} {}",
+        mm_s(c.p2p_velocity),
+        rom(&|r| mm_s(r.p2p_velocity)),
+        rel("p2p_velocity")
+    );
+    let um = |x: f64| format!("{:.4} µm", x * 1e6);
+    println!(
+        "  p2p position      {:<18} {:<18} {}",
+        um(c.p2p_position),
+        rom(&|r| um(r.p2p_position)),
+        rel("p2p_position")
+    );
+    println!(
+        "  stick fraction    {:<18.4} {:<18}",
+        c.stick_fraction,
+        rom(&|r| format!("{:.4}", r.stick_fraction))
+    );
+    if let Some(e) = &s.rom_error {
+        println!("  (no ROM comparison: {e})");
+    }
+    println!(
+        "  sinking {:.3} µm, yaw {:.2e} rad, lateral drift {:.3} µm, pitch {:.2e} rad",
+        s.effects.sinking * 1e6,
+        s.effects.yaw,
+        s.effects.lateral_drift * 1e6,
+        s.effects.pitch
+    );
+    for c in &s.contacts {
+        println!(
+            "  contact {:<22} N {:.5} N ({:.1} %), stick {:.3}",
+            c.name,
+            c.mean_normal_force,
+            c.load_share * 100.0,
+            c.stick_fraction
+        );
+    }
+    println!("  results in {}", dir.display());
+}

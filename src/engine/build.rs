@@ -1,0 +1,385 @@
+//! Description → Rapier world.
+//!
+//! Links joined by fixed joints form one rigid body. A driven prismatic
+//! joint's tip link is merged into its parent's body too: the tip's stroke
+//! (µm) does not change the contact geometry, so its motion enters only as
+//! the contact's surface velocity (see [`super::hooks`]); this keeps the tip's
+//! own inertia (a few mg) out of the stiff contact problem. A floating joint
+//! (or a root that is not `world`) makes a free dynamic body; a root named
+//! `world` is fixed. The bodies' masses and inertias come from the URDF
+//! `<inertial>` elements (colliders carry no density).
+
+use super::{Actuator, EngineSetup};
+use crate::model::{DeviceDescription, JointKind, Shape};
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+use rapier3d_f64::dynamics::{RigidBodyBuilder, RigidBodyHandle, RigidBodySet};
+use rapier3d_f64::geometry::{ColliderBuilder, ColliderHandle, ColliderSet, SharedShape};
+use rapier3d_f64::math::{Pose, Vector};
+use rapier3d_f64::parry::mass_properties::MassProperties;
+use rapier3d_f64::pipeline::ActiveHooks;
+use thiserror::Error;
+
+/// Why a description cannot be simulated.
+#[derive(Debug, Error)]
+pub enum BuildError {
+    /// Something in the model or the scene's references to it.
+    #[error("{file}: {problem}")]
+    Model {
+        /// The URDF file.
+        file: String,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+/// A collider whose surface moves with an actuator.
+#[derive(Clone, Debug)]
+pub struct DrivenCollider {
+    /// The collider.
+    pub collider: ColliderHandle,
+    /// Index into [`EngineSetup::actuators`].
+    pub actuator: usize,
+    /// Body carrying the collider.
+    pub body: RigidBodyHandle,
+    /// Actuator axis in that body's frame (unit).
+    pub axis: Vector3<f64>,
+    /// Collider name (URDF collision name or link name).
+    pub name: String,
+}
+
+/// The built world.
+pub struct World {
+    /// Rigid bodies.
+    pub bodies: RigidBodySet,
+    /// Colliders.
+    pub colliders: ColliderSet,
+    /// The moving (dynamic) body whose motion is the device's output.
+    pub moving: RigidBodyHandle,
+    /// Driven tip colliders.
+    pub driven: Vec<DrivenCollider>,
+    /// Centre of mass of the moving body as placed, world frame, m.
+    pub initial_com: Vector,
+}
+
+fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    Pose::from(*iso)
+}
+
+fn vector(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x, v.y, v.z)
+}
+
+struct BodyPlan {
+    fixed: bool,
+    /// Pose of the body frame in the world at rest.
+    pose: Isometry3<f64>,
+    links: Vec<usize>,
+}
+
+/// Assign links to bodies and check the joints the engine supports.
+fn plan_bodies(
+    d: &DeviceDescription,
+    setup: &EngineSetup,
+) -> Result<(Vec<BodyPlan>, Vec<usize>, Vec<Option<usize>>), BuildError> {
+    let err = |problem: String| BuildError::Model {
+        file: d.file.display().to_string(),
+        problem,
+    };
+    for a in &setup.actuators {
+        match d.joint(&a.joint) {
+            None => {
+                return Err(err(format!(
+                    "actuator joint '{}' does not exist (see piezostep inspect)",
+                    a.joint
+                )))
+            }
+            Some(j) if j.kind != JointKind::Prismatic => {
+                return Err(err(format!(
+                    "actuator joint '{}' is {:?}, not prismatic",
+                    a.joint, j.kind
+                )))
+            }
+            _ => {}
+        }
+    }
+    let poses = d.link_poses();
+    let mut plans = vec![BodyPlan {
+        fixed: d.links[d.root].name == "world",
+        pose: Isometry3::identity(),
+        links: vec![d.root],
+    }];
+    let mut body_of = vec![0usize; d.links.len()];
+    let mut actuator_of: Vec<Option<usize>> = vec![None; d.links.len()];
+    let mut stack = vec![d.root];
+    while let Some(l) = stack.pop() {
+        for j in d.child_joints(l) {
+            let driven = setup.actuators.iter().position(|a| a.joint == j.name);
+            let body = match (j.kind, driven) {
+                (JointKind::Fixed, _) => body_of[l],
+                (JointKind::Prismatic, Some(a)) => {
+                    actuator_of[j.child] = Some(a);
+                    body_of[l]
+                }
+                (JointKind::Floating, _) => {
+                    plans.push(BodyPlan {
+                        fixed: false,
+                        pose: poses[j.child],
+                        links: vec![],
+                    });
+                    plans.len() - 1
+                }
+                (kind, _) => {
+                    return Err(err(format!(
+                        "joint '{}' ({kind:?}, not driven) is not supported by the engine yet: use fixed, floating, or name it an actuator",
+                        j.name
+                    )))
+                }
+            };
+            if actuator_of[l].is_some() && actuator_of[j.child].is_none() {
+                actuator_of[j.child] = actuator_of[l];
+            }
+            body_of[j.child] = body;
+            plans[body].links.push(j.child);
+            stack.push(j.child);
+        }
+    }
+    Ok((plans, body_of, actuator_of))
+}
+
+/// Mass properties of a body from its links' inertials, in the body frame.
+fn body_mass(d: &DeviceDescription, plan: &BodyPlan, poses: &[Isometry3<f64>]) -> MassProperties {
+    let mut total = MassProperties::default();
+    for &l in &plan.links {
+        let inertial = &d.links[l].inertial;
+        if inertial.mass <= 0.0 {
+            continue;
+        }
+        let frame = plan.pose.inverse() * poses[l] * inertial.frame;
+        let r = frame.rotation.to_rotation_matrix();
+        let inertia: Matrix3<f64> = r.matrix() * inertial.inertia * r.matrix().transpose();
+        let m = rapier3d_f64::math::Matrix::from_cols_array(&[
+            inertia[(0, 0)],
+            inertia[(1, 0)],
+            inertia[(2, 0)],
+            inertia[(0, 1)],
+            inertia[(1, 1)],
+            inertia[(2, 1)],
+            inertia[(0, 2)],
+            inertia[(1, 2)],
+            inertia[(2, 2)],
+        ]);
+        total = total
+            + MassProperties::with_inertia_matrix(
+                vector(&frame.translation.vector),
+                inertial.mass,
+                m,
+            );
+    }
+    total
+}
+
+/// Pose of a groove flank (outward normal at `gamma` from horizontal, the
+/// apex line along y through the link origin) for a flank box of half width
+/// `hw` and half thickness `ht`; `side` is −1 (left) or +1 (right).
+pub fn flank_pose(gamma: f64, side: f64, hw: f64, ht: f64) -> Isometry3<f64> {
+    let up = Vector3::new(side * gamma.sin(), 0.0, gamma.cos());
+    let normal = Vector3::new(side * gamma.cos(), 0.0, -gamma.sin());
+    let centre = up * hw - normal * ht;
+    let beta = -side * (std::f64::consts::FRAC_PI_2 - gamma);
+    Isometry3::from_parts(
+        centre.into(),
+        UnitQuaternion::from_euler_angles(0.0, beta, 0.0),
+    )
+}
+
+fn shape_of(
+    shape: &Shape,
+    radius_scale: f64,
+    file: &str,
+) -> Result<(SharedShape, Isometry3<f64>), BuildError> {
+    let z_to_y = Isometry3::from_parts(
+        Vector3::zeros().into(),
+        UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+    );
+    Ok(match shape {
+        Shape::Cuboid(h) => (SharedShape::cuboid(h.x, h.y, h.z), Isometry3::identity()),
+        Shape::Sphere(r) => (SharedShape::ball(r * radius_scale), Isometry3::identity()),
+        // URDF cylinders run along z, Rapier's along y.
+        Shape::Cylinder(r, hl) => (SharedShape::cylinder(*hl, *r), z_to_y),
+        Shape::Capsule(r, hl) => (SharedShape::capsule_z(*hl, *r), Isometry3::identity()),
+        Shape::Mesh(path, _) => {
+            return Err(BuildError::Model {
+                file: file.to_string(),
+                problem: format!(
+                    "mesh collision '{}' is not supported by the engine yet (use primitives)",
+                    path.display()
+                ),
+            })
+        }
+    })
+}
+
+/// Build the Rapier bodies and colliders of `setup`.
+pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
+    let d = &setup.description;
+    let file = d.file.display().to_string();
+    let (mut plans, body_of, actuator_of) = plan_bodies(d, setup)?;
+    let poses = d.link_poses();
+    let moving_plan = plans
+        .iter()
+        .position(|p| !p.fixed)
+        .ok_or_else(|| BuildError::Model {
+            file: file.clone(),
+            problem: "no free body: nothing can move".into(),
+        })?;
+    // Geometry of each collider in its body frame.
+    let mut pieces: Vec<(usize, String, SharedShape, Isometry3<f64>, Option<usize>)> = Vec::new();
+    for (b, plan) in plans.iter().enumerate() {
+        for &l in &plan.links {
+            let link = &d.links[l];
+            for g in &link.collisions {
+                let scale = actuator_of[l].map_or(1.0, |a| setup.actuators[a].radius_scale);
+                let (shape, fix) = shape_of(&g.shape, scale, &file)?;
+                let name = g.name.clone().unwrap_or_else(|| link.name.clone());
+                let mut local = plan.pose.inverse() * poses[l] * g.pose;
+                if let (Some(gamma), Shape::Cuboid(h)) = (setup.contact_angle, &g.shape) {
+                    let side = match name.as_str() {
+                        "groove_left" => Some(-1.0),
+                        "groove_right" => Some(1.0),
+                        _ => None,
+                    };
+                    if let Some(side) = side {
+                        local = plan.pose.inverse() * poses[l] * flank_pose(gamma, side, h.x, h.z);
+                    }
+                }
+                pieces.push((b, name, shape, local * fix, actuator_of[l]));
+            }
+        }
+    }
+    // Mass properties in each body's frame, before the free body is placed.
+    let masses: Vec<MassProperties> = plans.iter().map(|p| body_mass(d, p, &poses)).collect();
+    let axes: Vec<Vector3<f64>> = setup
+        .actuators
+        .iter()
+        .map(|a| {
+            let joint = d.joint(&a.joint).expect("checked in plan_bodies");
+            let plan = &plans[body_of[joint.child]];
+            (plan.pose.inverse() * poses[joint.child]).rotation * joint.axis.into_inner()
+        })
+        .collect();
+    place_moving_body(setup, &mut plans, moving_plan, &pieces);
+    let mut bodies = RigidBodySet::new();
+    let mut colliders = ColliderSet::new();
+    let handles: Vec<RigidBodyHandle> = plans
+        .iter()
+        .zip(&masses)
+        .map(|(p, mass)| {
+            let builder = if p.fixed {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic().can_sleep(false)
+            };
+            let mut mass = *mass;
+            if let (false, Some((m, offset))) = (p.fixed, setup.payload) {
+                let com = mass.local_com + Vector::new(offset[0], offset[1], offset[2]);
+                mass = mass + MassProperties::new(com, m, Vector::ZERO);
+            }
+            bodies.insert(
+                builder
+                    .pose(to_pose(&p.pose))
+                    .additional_mass_properties(mass),
+            )
+        })
+        .collect();
+    let mut driven = Vec::new();
+    for (b, name, shape, local, actuator) in pieces {
+        let builder = ColliderBuilder::new(shape)
+            .position(to_pose(&local))
+            .density(0.0)
+            .friction(setup.mu_k)
+            .restitution(0.0)
+            .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
+        let handle = colliders.insert_with_parent(builder, handles[b], &mut bodies);
+        if let Some(a) = actuator {
+            driven.push(DrivenCollider {
+                collider: handle,
+                actuator: a,
+                body: handles[b],
+                axis: axes[a],
+                name,
+            });
+        }
+    }
+    if setup.track {
+        add_track(&mut bodies, &mut colliders, setup.mu_k);
+    }
+    let placed = to_pose(&plans[moving_plan].pose);
+    Ok(World {
+        bodies,
+        colliders,
+        moving: handles[moving_plan],
+        driven,
+        initial_com: placed * masses[moving_plan].local_com,
+    })
+}
+
+/// The track: a fixed slab whose top face is the plane z = 0.
+fn add_track(bodies: &mut RigidBodySet, colliders: &mut ColliderSet, mu: f64) {
+    let track = bodies.insert(RigidBodyBuilder::fixed());
+    let slab = ColliderBuilder::cuboid(0.25, 0.25, 0.005)
+        .translation(Vector::new(0.0, 0.0, -0.005))
+        .friction(mu)
+        .restitution(0.0)
+        .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
+    colliders.insert_with_parent(slab, track, bodies);
+}
+
+/// Lowest point (world z) of a shape at `pose` in body frame `body`.
+fn lowest_z(shape: &SharedShape, local: &Isometry3<f64>, body: &Isometry3<f64>) -> f64 {
+    let pose = to_pose(&(body * local));
+    shape.compute_aabb(&pose).mins.z
+}
+
+/// Put the free body where its geometry just touches what carries it: on a
+/// track at z = 0 (free-standing device), or, for a groove rebuilt at
+/// another contact angle, at the height where its flanks touch the spheres.
+fn place_moving_body(
+    setup: &EngineSetup,
+    plans: &mut [BodyPlan],
+    moving: usize,
+    pieces: &[(usize, String, SharedShape, Isometry3<f64>, Option<usize>)],
+) {
+    if setup.track {
+        let low = pieces
+            .iter()
+            .filter(|p| p.0 == moving)
+            .map(|p| lowest_z(&p.2, &p.3, &plans[moving].pose))
+            .fold(f64::INFINITY, f64::min);
+        plans[moving].pose.translation.vector.z -= low;
+        return;
+    }
+    let Some(gamma) = setup.contact_angle else {
+        return;
+    };
+    // A driven sphere on a fixed body: centre (x, z) and radius in the world.
+    let sphere = pieces.iter().find_map(|(b, _, shape, local, actuator)| {
+        let ball = shape.as_ball()?;
+        (*actuator)?;
+        let c = plans[*b].pose * local.translation.vector;
+        Some((c, ball.radius))
+    });
+    if let Some((c, r)) = sphere {
+        let d = (c.x - plans[moving].pose.translation.vector.x).abs();
+        plans[moving].pose.translation.vector.z = c.z - (d * gamma.cos() - r) / gamma.sin();
+    }
+}
+
+/// Driven actuator of each collider, by handle.
+pub fn actuator_of(world: &World, collider: ColliderHandle) -> Option<&DrivenCollider> {
+    world.driven.iter().find(|d| d.collider == collider)
+}
+
+/// Names of the actuators (for messages).
+pub fn actuator_names(actuators: &[Actuator]) -> Vec<&str> {
+    actuators.iter().map(|a| a.joint.as_str()).collect()
+}

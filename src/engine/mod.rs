@@ -1,0 +1,78 @@
+//! The 3-D engine: a device description (URDF) built into a Rapier world,
+//! with contact hooks that impose the piezo-tip kinematics and a Coulomb
+//! stick-slip law with separate static and kinetic coefficients.
+//!
+//! - [`build`]: links → rigid bodies (links joined by fixed joints and
+//!   driven tips are merged), colliders, mass properties, the track;
+//! - [`hooks`]: [`PhysicsHooks`](rapier3d_f64::pipeline::PhysicsHooks) that
+//!   put each driven tip's velocity into the solver contacts
+//!   (`tangent_velocity`) and choose μ_s or μ_k per contact;
+//! - [`contacts`]: the per-contact stick/slip state machine and records;
+//! - [`run`]: the integration settings, the step loop and the time series.
+//!
+//! The engine reads no TOML: [`EngineSetup`] is filled by [`crate::job`].
+
+pub mod build;
+pub mod contacts;
+pub mod hooks;
+pub mod run;
+
+use crate::model::DeviceDescription;
+use crate::waveform::Waveform;
+
+pub use run::{run_engine, EngineRun, StepRecord};
+
+/// One driven joint: its tip moves along the joint axis with `drive`.
+#[derive(Clone, Debug)]
+pub struct Actuator {
+    /// Prismatic joint name in the URDF.
+    pub joint: String,
+    /// Tip deflection waveform (phase and direction included).
+    pub drive: Waveform,
+    /// Multiplies μ_s and μ_k at this tip's contacts (1 = new, < 1 = worn).
+    pub friction_scale: f64,
+    /// Multiplies the radius of this tip's spheres (1 = new, < 1 = worn down).
+    pub radius_scale: f64,
+}
+
+/// Solver settings for µm-scale motion (see [`run::integration_parameters`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SolverSettings {
+    /// Time step, s.
+    pub dt: f64,
+    /// Velocity solver iterations per step.
+    pub iterations: usize,
+    /// Contact spring natural frequency, Hz (stiffer = less sinking).
+    pub contact_frequency: f64,
+    /// Contact spring damping ratio.
+    pub contact_damping: f64,
+}
+
+/// Everything the engine needs, engine-neutral.
+#[derive(Clone, Debug)]
+pub struct EngineSetup {
+    /// The device.
+    pub description: DeviceDescription,
+    /// Driven joints.
+    pub actuators: Vec<Actuator>,
+    /// Kinetic friction coefficient at the tip contacts.
+    pub mu_k: f64,
+    /// Static friction coefficient at the tip contacts.
+    pub mu_s: f64,
+    /// Gravity in the device frame, m/s² (tilt rotates it).
+    pub gravity: [f64; 3],
+    /// Add a flat fixed track under the lowest geometry (a free-standing
+    /// device such as the tripod); `false` when the URDF has a `world` link.
+    pub track: bool,
+    /// Rebuild the groove flanks (`groove_left`, `groove_right`) at this
+    /// contact angle, rad.
+    pub contact_angle: Option<f64>,
+    /// Extra point mass on the moving body: kg and offset from its centre of mass, m.
+    pub payload: Option<(f64, [f64; 3])>,
+    /// Time to let the device settle on its contacts before driving, s.
+    pub settle_time: f64,
+    /// Driven time after settling, s.
+    pub duration: f64,
+    /// Integration settings.
+    pub solver: SolverSettings,
+}

@@ -1,0 +1,255 @@
+//! Integration settings and the step loop of the 3-D engine.
+
+use super::build::{build_world, BuildError, World};
+use super::contacts::{ContactSample, ContactTracker};
+use super::hooks::{TipContact, TipHooks};
+use super::EngineSetup;
+use rapier3d_f64::dynamics::{
+    CCDSolver, FrictionModel, ImpulseJointSet, IntegrationParameters, IslandManager,
+    MultibodyJointSet, SoftBodySet, SpringCoefficients,
+};
+use rapier3d_f64::geometry::{BroadPhaseBvh, NarrowPhase};
+use rapier3d_f64::math::Vector;
+use rapier3d_f64::pipeline::PhysicsPipeline;
+
+/// The moving body after one step (centre of mass, world frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepRecord {
+    /// Time since driving started, s (negative while settling).
+    pub t: f64,
+    /// Centre-of-mass position, m.
+    pub position: [f64; 3],
+    /// Centre-of-mass velocity, m/s.
+    pub velocity: [f64; 3],
+    /// Yaw (about z), pitch (about y), roll (about x), rad.
+    pub attitude: [f64; 3],
+}
+
+/// A finished engine run.
+#[derive(Clone, Debug)]
+pub struct EngineRun {
+    /// Body state after every driven step (`records[0]` is the state at t = 0).
+    pub records: Vec<StepRecord>,
+    /// Contact samples every `contact_every` steps (aligned with `records`).
+    pub contacts: Vec<(usize, Vec<ContactSample>)>,
+    /// Names of the driven colliders, in contact-sample order.
+    pub contact_names: Vec<String>,
+    /// Actuator index of each driven collider.
+    pub contact_actuators: Vec<usize>,
+    /// Whether each driven collider touched anything while driven (a tip's
+    /// plate, say, never does).
+    pub contact_touched: Vec<bool>,
+    /// Body position at the end of settling, m (for sinking checks).
+    pub settled_position: [f64; 3],
+    /// Body centre of mass as placed (geometry just touching), m.
+    pub initial_position: [f64; 3],
+    /// Fraction of steps in which each contact sticks.
+    pub stick_steps: Vec<f64>,
+    /// Per driven step (aligned with `records[1..]`): bit i set if contact i sticks.
+    pub stick_mask: Vec<u64>,
+    /// Time step, s.
+    pub dt: f64,
+}
+
+/// Integration parameters for µm-scale stick-slip, with the reasons:
+/// - `FrictionModel::Coulomb`: one friction constraint per contact point
+///   (the default `Simplified` pools a manifold's friction);
+/// - `length_unit = 1` (SI): Rapier's length unit scales its slop and
+///   prediction distances; 1e-5 was seen to break the motion, and the
+///   defaults (5 mm slop) are far above µm motion only for *penetration*
+///   tolerance, which does not enter tangential motion;
+/// - stiff contacts (`contact_frequency`, default 3 kHz, far above the drive
+///   and its harmonics) so the static sinking `g/ω²` is ~0.03 µm;
+/// - no contact clustering (per-point impulses are read back) and no
+///   recycling (the contact points follow µm motion exactly);
+/// - bodies never sleep (a sticking body is at rest relative to a moving tip).
+pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
+    let s = &setup.solver;
+    let springs = SpringCoefficients::new(s.contact_frequency, s.contact_damping);
+    IntegrationParameters {
+        dt: s.dt,
+        friction_model: FrictionModel::Coulomb,
+        num_solver_iterations: s.iterations,
+        contact_softness: springs,
+        static_contact_softness: springs,
+        contact_clustering: false,
+        contact_recycling: false,
+        length_unit: 1.0,
+        ..IntegrationParameters::default()
+    }
+}
+
+/// Why a run failed.
+pub type EngineError = BuildError;
+
+/// Run the engine: settle, then drive for `setup.duration`.
+/// `contact_every` decimates the contact samples; `progress` gets the
+/// fraction done.
+pub fn run_engine(
+    setup: &EngineSetup,
+    contact_every: usize,
+    mut progress: impl FnMut(f64),
+) -> Result<EngineRun, EngineError> {
+    let mut world = build_world(setup)?;
+    let params = integration_parameters(setup);
+    let gravity = Vector::new(setup.gravity[0], setup.gravity[1], setup.gravity[2]);
+    let dt = setup.solver.dt;
+    let mut sim = Simulation::default();
+    let hooks = TipHooks::new(&world.driven.iter().map(|d| d.collider).collect::<Vec<_>>());
+    let g = gravity.length();
+    let mut tracker = ContactTracker::new(world.driven.len(), 0.5 * setup.mu_k * g * dt);
+    let initial = world.initial_com.into();
+    let settle_steps = (setup.settle_time / dt).round() as usize;
+    let mut last = vec![ContactSample::default(); world.driven.len()];
+    // Settle with gravity along the track normal for the first half, then
+    // turn it smoothly to the tilted direction: a device put down on an
+    // incline has loaded contacts before the downhill pull acts on it.
+    // (Placed exactly touching, its contacts carry no load in the first
+    // steps, and a tangential pull then would start a slide that static
+    // friction, once loaded, should have prevented.)
+    let normal = Vector::new(0.0, 0.0, -g);
+    let settle_gravity = |k: usize| -> Vector {
+        let s = ((2.0 * k as f64 / settle_steps.max(1) as f64) - 1.0).clamp(0.0, 1.0);
+        let s = s * s * (3.0 - 2.0 * s);
+        (normal * (1.0 - s) + gravity * s).normalize() * g
+    };
+    for k in 0..settle_steps {
+        let tips = tip_contacts(setup, &world, &tracker, &last, -1.0);
+        hooks.set(&tips);
+        sim.step(&mut world, &params, settle_gravity(k + 1), &hooks);
+        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
+        last = tracker.update(&world, &sim.narrow, &w, &params);
+    }
+    tracker.stick_touching(&last);
+    let settled: [f64; 3] = world.bodies[world.moving].center_of_mass().into();
+    let steps = (setup.duration / dt).round() as usize;
+    let mut records = Vec::with_capacity(steps + 1);
+    records.push(record(&world, 0.0));
+    let mut contacts = Vec::new();
+    let mut stick_steps = vec![0usize; world.driven.len()];
+    let mut stick_mask = Vec::with_capacity(steps);
+    let mut touched = vec![false; world.driven.len()];
+    let report = (steps / 100).max(1);
+    for k in 0..steps {
+        // Impose the tip velocity at the end of the step: the solver works on
+        // end-of-step velocities (as the fixed-step reference does).
+        let t_end = (k + 1) as f64 * dt;
+        let tips = tip_contacts(setup, &world, &tracker, &last, t_end);
+        hooks.set(&tips);
+        sim.step(&mut world, &params, gravity, &hooks);
+        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
+        let samples = tracker.update(&world, &sim.narrow, &w, &params);
+        let mut mask = 0u64;
+        for (i, s) in samples.iter().enumerate() {
+            touched[i] |= s.touching;
+            stick_steps[i] += s.stick as usize;
+            mask |= (s.stick as u64) << i.min(63);
+        }
+        stick_mask.push(mask);
+        records.push(record(&world, t_end));
+        if (k + 1) % contact_every == 0 {
+            contacts.push((k + 1, samples.clone()));
+        }
+        last = samples;
+        if k % report == 0 {
+            progress(k as f64 / steps as f64);
+        }
+    }
+    Ok(EngineRun {
+        records,
+        contacts,
+        contact_names: world.driven.iter().map(|d| d.name.clone()).collect(),
+        contact_actuators: world.driven.iter().map(|d| d.actuator).collect(),
+        contact_touched: touched,
+        settled_position: settled,
+        initial_position: initial,
+        stick_steps: stick_steps
+            .iter()
+            .map(|&s| s as f64 / steps.max(1) as f64)
+            .collect(),
+        stick_mask,
+        dt,
+    })
+}
+
+/// What each driven collider imposes in the step ending at `t` (t < 0: at rest).
+fn tip_contacts(
+    setup: &EngineSetup,
+    world: &World,
+    tracker: &ContactTracker,
+    last: &[ContactSample],
+    t: f64,
+) -> Vec<TipContact> {
+    world
+        .driven
+        .iter()
+        .enumerate()
+        .map(|(i, d)| {
+            let a = &setup.actuators[d.actuator];
+            let speed = if t < 0.0 { 0.0 } else { a.drive.velocity(t) };
+            let axis = world.bodies[d.body].rotation() * Vector::new(d.axis.x, d.axis.y, d.axis.z);
+            let sliding = Vector::from(last[i].sliding);
+            let slipping = !tracker.sticks(i) && sliding.length() > 0.0;
+            let mu = if slipping { setup.mu_k } else { setup.mu_s };
+            TipContact {
+                velocity: axis * speed,
+                friction: mu * a.friction_scale,
+                slip: slipping.then(|| sliding.normalize()),
+            }
+        })
+        .collect()
+}
+
+fn record(world: &World, t: f64) -> StepRecord {
+    let b = &world.bodies[world.moving];
+    let (yaw, pitch, roll) = {
+        let q = b.rotation();
+        let (x, y, z) = q.to_euler(rapier3d_f64::math::glamx::EulerRot::ZYX);
+        (x, y, z)
+    };
+    StepRecord {
+        t,
+        position: b.center_of_mass().into(),
+        velocity: b.linvel().into(),
+        attitude: [yaw, pitch, roll],
+    }
+}
+
+/// Rapier's per-world state other than bodies and colliders.
+#[derive(Default)]
+struct Simulation {
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad: BroadPhaseBvh,
+    narrow: NarrowPhase,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+}
+
+impl Simulation {
+    fn step(
+        &mut self,
+        world: &mut World,
+        params: &IntegrationParameters,
+        gravity: Vector,
+        hooks: &TipHooks,
+    ) {
+        self.pipeline.step(
+            gravity,
+            params,
+            &mut self.islands,
+            &mut self.broad,
+            &mut self.narrow,
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            hooks,
+            &(),
+        );
+    }
+}

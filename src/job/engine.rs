@@ -1,0 +1,328 @@
+//! The 3-D job: scene → URDF model + actuators → Rapier run → the same
+//! summary as the reduced-order job, side by side with it.
+
+use super::{drive_waveform, run_rom, JobError};
+use crate::analysis::series::{ObservedSettling, Series};
+use crate::analysis::{settling_estimate, CycleMetrics};
+use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
+use crate::model::load_urdf;
+use crate::record::Summary;
+use crate::rom::GRAVITY;
+use crate::scene::{DeviceKind, Scene, TipMode};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The engine setup of a scene (its `[engine]` section, read relative to
+/// the scene file at `path`).
+pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError> {
+    let e = scene.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
+        "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
+        path.display()
+    )))?;
+    if scene.device == DeviceKind::Tripod && scene.tripod.tip == TipMode::Voltage {
+        return Err(JobError::Engine(format!(
+            "{}: tripod.tip = \"voltage\" is not available in the 3-D engine yet; use \"kinematic\"",
+            path.display()
+        )));
+    }
+    let model = path.parent().unwrap_or(Path::new(".")).join(&e.model);
+    let description = load_urdf(&model)?;
+    let drive = drive_waveform(scene)?;
+    let actuators = e
+        .actuators
+        .iter()
+        .enumerate()
+        .map(|(i, joint)| {
+            let signal = match (&e.signals, scene.device) {
+                (Some(s), _) => s[i],
+                (None, DeviceKind::Tripod) => 1,
+                (None, DeviceKind::Stage) => i as u32 + 1,
+            };
+            Actuator {
+                joint: joint.clone(),
+                drive: if signal == 2 {
+                    drive.with_phase(scene.drive.phase)
+                } else {
+                    drive
+                },
+                friction_scale: e.friction_scale.as_ref().map_or(1.0, |f| f[i]),
+                radius_scale: e.radius_scale.as_ref().map_or(1.0, |r| r[i]),
+            }
+        })
+        .collect();
+    let (tilt, roll) = (scene.track.tilt, scene.track.roll);
+    // Gravity in the device frame of a track raised toward +y by `tilt` and
+    // toward +x by `roll` (a unit vector times g).
+    let gravity = [
+        -GRAVITY * roll.sin() * tilt.cos(),
+        -GRAVITY * tilt.sin(),
+        -GRAVITY * roll.cos() * tilt.cos(),
+    ];
+    Ok(EngineSetup {
+        track: description.links[description.root].name != "world",
+        description,
+        actuators,
+        mu_k: scene.friction.mu_k,
+        mu_s: scene.friction.mu_s,
+        gravity,
+        contact_angle: (scene.device == DeviceKind::Stage).then_some(scene.stage.contact_angle),
+        payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
+        settle_time: e.settle_time,
+        duration: e.cycles as f64 / scene.drive.frequency,
+        solver: SolverSettings {
+            dt: e.dt,
+            iterations: e.solver_iterations,
+            contact_frequency: e.contact_frequency,
+            contact_damping: e.contact_damping,
+        },
+    })
+}
+
+/// One contact over the steady cycle.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ContactSummary {
+    /// Collider name.
+    pub name: String,
+    /// Actuator joint.
+    pub actuator: String,
+    /// Mean normal force, N.
+    pub mean_normal_force: f64,
+    /// Share of the total normal force.
+    pub load_share: f64,
+    /// Mean friction force along y, N.
+    pub mean_friction_y: f64,
+    /// Fraction of the cycle sticking.
+    pub stick_fraction: f64,
+}
+
+/// Effects the 1-D models do not have.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Effects3d {
+    /// Sinking of the body into its contacts while settling, m.
+    pub sinking: f64,
+    /// Yaw at the end of the run, rad.
+    pub yaw: f64,
+    /// Lateral (x) drift of the centre of mass over the run, m.
+    pub lateral_drift: f64,
+    /// Mean pitch and roll over the steady cycle, rad.
+    pub pitch: f64,
+    /// Mean roll over the steady cycle, rad.
+    pub roll: f64,
+}
+
+/// The nine summary keys every engine reports.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CoreSummary {
+    /// m/s.
+    pub mean_velocity: f64,
+    /// m/s.
+    pub p2p_velocity: f64,
+    /// m.
+    pub p2p_position: f64,
+    /// m/s.
+    pub fixed_point: f64,
+    /// γ (3-D: observed per-cycle decay).
+    pub contraction: f64,
+    /// γ* (3-D: largest observed per-cycle decay).
+    pub contraction_worst: f64,
+    /// κ.
+    pub settling_cycles: Option<usize>,
+    /// κ_est.
+    pub settling_cycles_estimate: Option<usize>,
+    /// Fraction of the steady cycle sticking.
+    pub stick_fraction: f64,
+}
+
+impl CoreSummary {
+    fn of_rom(s: &Summary) -> Self {
+        CoreSummary {
+            mean_velocity: s.mean_velocity,
+            p2p_velocity: s.p2p_velocity,
+            p2p_position: s.p2p_position,
+            fixed_point: s.fixed_point,
+            contraction: s.contraction,
+            contraction_worst: s.contraction_worst,
+            settling_cycles: s.settling_cycles,
+            settling_cycles_estimate: s.settling_cycles_estimate,
+            stick_fraction: s.stick_fraction,
+        }
+    }
+
+    fn fields(&self) -> Vec<(&'static str, Option<f64>)> {
+        vec![
+            ("mean_velocity", Some(self.mean_velocity)),
+            ("p2p_velocity", Some(self.p2p_velocity)),
+            ("p2p_position", Some(self.p2p_position)),
+            ("fixed_point", Some(self.fixed_point)),
+            ("contraction", Some(self.contraction)),
+            ("contraction_worst", Some(self.contraction_worst)),
+            ("settling_cycles", self.settling_cycles.map(|c| c as f64)),
+            (
+                "settling_cycles_estimate",
+                self.settling_cycles_estimate.map(|c| c as f64),
+            ),
+            ("stick_fraction", Some(self.stick_fraction)),
+        ]
+    }
+}
+
+/// The JSON summary of `piezostep run`.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EngineSummary {
+    /// The 3-D result.
+    #[serde(flatten)]
+    pub core: CoreSummary,
+    /// The reduced-order result for the same scene (absent if the ROM has
+    /// no periodic steady state, e.g. a body sliding down a steep track).
+    pub rom: Option<CoreSummary>,
+    /// Why the ROM result is absent.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rom_error: Option<String>,
+    /// (3-D − ROM)/|ROM| per key (keys where both are defined and ROM ≠ 0).
+    pub relative_error: BTreeMap<String, f64>,
+    /// Scene name.
+    pub scene: String,
+    /// URDF file.
+    pub model: String,
+    /// Time step, s.
+    pub dt: f64,
+    /// Driven steps.
+    pub steps: usize,
+    /// Per contact.
+    pub contacts: Vec<ContactSummary>,
+    /// 3-D-only effects.
+    pub effects: Effects3d,
+    /// Wall-clock time of the engine run, s.
+    pub wall_time: f64,
+}
+
+/// A finished 3-D job.
+pub struct EngineReport {
+    /// The run.
+    pub run: EngineRun,
+    /// Steady-cycle figures.
+    pub metrics: CycleMetrics,
+    /// Settling from rest.
+    pub settling: ObservedSettling,
+    /// The summary.
+    pub summary: EngineSummary,
+}
+
+/// Run the 3-D engine on a scene and compare with its reduced-order model.
+pub fn run_3d(
+    scene: &Scene,
+    path: &Path,
+    progress: impl FnMut(f64),
+) -> Result<EngineReport, JobError> {
+    let setup = engine_setup(scene, path)?;
+    let started = std::time::Instant::now();
+    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
+    let run = run_engine(&setup, log_every, progress)?;
+    let wall_time = started.elapsed().as_secs_f64();
+    let rom = run_rom(scene, path, |_| {}).map(|r| Summary::new(&r, &scene.display_name(path), ""));
+    let y: Vec<f64> = run.records.iter().map(|r| r.position[1]).collect();
+    let v: Vec<f64> = run.records.iter().map(|r| r.velocity[1]).collect();
+    let series = Series {
+        dt: run.dt,
+        period: 1.0 / scene.drive.frequency,
+        y: &y,
+        v: &v,
+        stick: &run.stick_mask,
+        contacts: run.contact_names.len(),
+    };
+    let metrics = series.last_cycle();
+    let settling = series.settling(scene.analysis.settling_threshold);
+    let core = CoreSummary {
+        mean_velocity: metrics.mean_velocity,
+        p2p_velocity: metrics.p2p_velocity,
+        p2p_position: metrics.p2p_position,
+        fixed_point: series.fixed_point(),
+        contraction: settling.rate,
+        contraction_worst: settling.worst_rate,
+        settling_cycles: settling.cycles,
+        settling_cycles_estimate: settling_estimate(
+            settling.worst_rate,
+            scene.analysis.settling_threshold,
+        ),
+        stick_fraction: metrics.stick_fraction,
+    };
+    let rom_core = rom.as_ref().ok().map(CoreSummary::of_rom);
+    let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
+        core.fields()
+            .into_iter()
+            .zip(rom_core.fields())
+            .filter_map(|((k, a), (_, b))| match (a, b) {
+                // A ROM value at rounding level (p2p at φ = 1/2) has no relative error.
+                (Some(a), Some(b)) if b.abs() > 1e-12 => Some((k.to_string(), (a - b) / b.abs())),
+                _ => None,
+            })
+            .collect()
+    });
+    let summary = EngineSummary {
+        contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
+        effects: effects(&run, series.steps_per_cycle()),
+        core,
+        rom: rom_core,
+        rom_error: rom.err().map(|e| e.to_string()),
+        relative_error,
+        scene: scene.display_name(path),
+        model: setup.description.file.display().to_string(),
+        dt: run.dt,
+        steps: run.records.len() - 1,
+        wall_time,
+    };
+    Ok(EngineReport {
+        run,
+        metrics,
+        settling,
+        summary,
+    })
+}
+
+fn contact_summaries(
+    run: &EngineRun,
+    setup: &EngineSetup,
+    m: &CycleMetrics,
+    per_cycle: usize,
+) -> Vec<ContactSummary> {
+    let steps = run.records.len() - 1;
+    let in_last: Vec<&Vec<crate::engine::contacts::ContactSample>> = run
+        .contacts
+        .iter()
+        .filter(|(k, _)| *k > steps - per_cycle)
+        .map(|(_, s)| s)
+        .collect();
+    let count = in_last.len().max(1) as f64;
+    let normal: Vec<f64> = (0..run.contact_names.len())
+        .map(|i| in_last.iter().map(|s| s[i].normal_force).sum::<f64>() / count)
+        .collect();
+    let total: f64 = normal.iter().sum();
+    (0..run.contact_names.len())
+        .filter(|&i| run.contact_touched[i])
+        .map(|i| ContactSummary {
+            name: run.contact_names[i].clone(),
+            actuator: setup.actuators[run.contact_actuators[i]].joint.clone(),
+            mean_normal_force: normal[i],
+            load_share: if total > 0.0 { normal[i] / total } else { 0.0 },
+            mean_friction_y: in_last.iter().map(|s| s[i].friction[1]).sum::<f64>() / count,
+            stick_fraction: m.contact_stick_fraction[i],
+        })
+        .collect()
+}
+
+fn effects(run: &EngineRun, per_cycle: usize) -> Effects3d {
+    let first = &run.records[0];
+    let last = &run.records[run.records.len() - 1];
+    let cycle = &run.records[run.records.len() - 1 - per_cycle..];
+    let mean = |f: &dyn Fn(&crate::engine::StepRecord) -> f64| {
+        cycle.iter().map(f).sum::<f64>() / cycle.len() as f64
+    };
+    Effects3d {
+        sinking: run.initial_position[2] - run.settled_position[2],
+        yaw: last.attitude[0],
+        lateral_drift: last.position[0] - first.position[0],
+        pitch: mean(&|r| r.attitude[1]),
+        roll: mean(&|r| r.attitude[2]),
+    }
+}

@@ -1,0 +1,175 @@
+//! The 3-D tripod (Rapier + contact hooks) against model A and statics.
+
+mod common;
+
+use common::{scene, scene_path};
+use piezostep::engine::build::build_world;
+use piezostep::engine::run_engine;
+use piezostep::job::engine::{engine_setup, run_3d};
+use piezostep::rom::GRAVITY;
+
+#[test]
+fn tripod_matches_model_a_at_three_amplitudes() {
+    // Same drive, friction and mass as the ROM. Tolerances from the issue:
+    // v̄ within 1 %, peak-to-peak velocity within 3 %. Measured at dt = 1e-5:
+    // +0.1…0.3 % and ±0.2 %: what is left is the O(dt) placement of the slip
+    // reversals (one step of 1000 per period).
+    for amp in ["150e-6", "200e-6", "250e-6"] {
+        let set = format!("drive.amplitude={amp}");
+        let sc = scene("tripod.toml", &[&set]);
+        let r = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+        let e = &r.summary.relative_error;
+        assert!(
+            e["mean_velocity"].abs() < 0.01,
+            "{amp}: v̄ off by {:+.3} %",
+            e["mean_velocity"] * 100.0
+        );
+        assert!(
+            e["p2p_velocity"].abs() < 0.03,
+            "{amp}: p2p off by {:+.3} %",
+            e["p2p_velocity"] * 100.0
+        );
+        // Static friction is on: μ_s = 0.62 ≠ μ_k.
+        assert!(sc.friction.mu_s > sc.friction.mu_k);
+    }
+}
+
+#[test]
+fn level_tripod_shares_its_weight_equally_and_barely_sinks() {
+    // The model puts the centre of mass over the tip triangle's centroid:
+    // N = M_t g / 3 per leg (MODEL §1A). Sinking: contact springs at 3 kHz
+    // give g/ω² = 0.028 µm; well below 1 µm (the stroke is 200 µm).
+    let sc = scene("tripod.toml", &["engine.cycles=2", "drive.amplitude=1e-12"]);
+    let r = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let weight = 0.0276 * GRAVITY;
+    assert_eq!(r.summary.contacts.len(), 3);
+    for c in &r.summary.contacts {
+        assert!(
+            (c.mean_normal_force - weight / 3.0).abs() < 0.01 * weight / 3.0,
+            "{}: {}",
+            c.name,
+            c.mean_normal_force
+        );
+    }
+    assert!(
+        r.summary.effects.sinking.abs() < 1e-6,
+        "sank {} m",
+        r.summary.effects.sinking
+    );
+}
+
+#[test]
+fn off_centre_payload_loads_the_legs_as_statics_says() {
+    // A 5 g payload 10 mm toward +x and 5 mm toward +y of the centre of
+    // mass: the three normal forces solve ΣN = W, Σ N x = W x_c, Σ N y = W y_c
+    // (rigid body on three points). Tolerance 1 %: the device rests during
+    // settling; only contact-spring rounding remains.
+    let sc = scene(
+        "tripod.toml",
+        &[
+            "engine.cycles=2",
+            "drive.amplitude=1e-12",
+            "engine.payload_mass=0.005",
+            "engine.payload_offset=[0.010, 0.005, 0.0]",
+        ],
+    );
+    let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+    let world = build_world(&setup).unwrap();
+    let run = run_engine(&setup, 1, |_| {}).unwrap();
+    let last = &run.contacts.last().unwrap().1;
+    // Statics from the tip positions and the loaded centre of mass.
+    let tips: Vec<[f64; 3]> = last.iter().map(|s| s.point).collect();
+    let com = run.records.last().unwrap().position;
+    let mass = 0.0276 + 0.005;
+    let w = mass * GRAVITY;
+    let a = nalgebra::Matrix3::from_fn(|r, c| match r {
+        0 => 1.0,
+        1 => tips[c][0],
+        _ => tips[c][1],
+    });
+    let b = nalgebra::Vector3::new(w, w * com[0], w * com[1]);
+    let n = a.lu().solve(&b).unwrap();
+    for (i, s) in last.iter().enumerate() {
+        assert!(
+            (s.normal_force - n[i]).abs() < 0.01 * w / 3.0,
+            "leg {i}: {} vs statics {}",
+            s.normal_force,
+            n[i]
+        );
+    }
+    // And the loads are unequal (the test would be empty otherwise).
+    assert!((n[0] - n[1]).abs() > 0.05 * w);
+    assert!(
+        world.bodies.iter().all(|(_, b)| b.locked_axes().is_empty()),
+        "no body may have locked axes"
+    );
+}
+
+#[test]
+fn below_the_static_angle_it_holds_above_it_slides_at_the_kinetic_rate() {
+    // No drive. tan θ < μ_s: static friction holds; drift < 1 µm over 1 s
+    // (the issue's bar; measured ~1e-9 m). tan θ > μ_s: it slides downhill
+    // with a = g (sin θ − μ_k cos θ), within 1 %. If friction were lost (a
+    // locked axis did that in rapier 0.36.1) the slide would be g sin θ,
+    // 2.4× faster.
+    let hold = 0.9 * 0.62f64.atan();
+    let slide = 1.15 * 0.62f64.atan();
+    for (tilt, cycles) in [(hold, "100"), (slide, "10")] {
+        let sc = scene(
+            "tripod.toml",
+            &[
+                "drive.amplitude=1e-12",
+                &format!("track.tilt={tilt}"),
+                &format!("engine.cycles={cycles}"),
+            ],
+        );
+        let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+        let run = run_engine(&setup, 100, |_| {}).unwrap();
+        let first = run.records[0];
+        let last = run.records[run.records.len() - 1];
+        if tilt == hold {
+            let drift = ((last.position[1] - first.position[1]).powi(2)
+                + (last.position[0] - first.position[0]).powi(2))
+            .sqrt();
+            assert!(drift < 1e-6, "crept {drift} m in 1 s");
+            // Sticking: after the step in which the downhill pull is switched
+            // on (a one-step velocity error of g sin θ dt ≈ 5e-5 m/s), the
+            // tip sliding speed stays at solver tolerance.
+            let max_slide = run
+                .contacts
+                .iter()
+                .skip(10)
+                .flat_map(|(_, s)| {
+                    s.iter()
+                        .map(|c| (c.sliding[0].powi(2) + c.sliding[1].powi(2)).sqrt())
+                })
+                .fold(0.0, f64::max);
+            // Measured 2.9e-8 m/s: 1e-7 keeps any creep below 0.1 µm/s, a
+            // tenth of the drift bar, and far below v_tol = 2e-5 m/s.
+            assert!(max_slide < 1e-7, "sliding {max_slide} m/s while sticking");
+            // Sticking throughout but for the step the pull is switched on.
+            assert!(
+                run.stick_steps.iter().all(|&f| f >= 0.9999),
+                "{:?}",
+                run.stick_steps
+            );
+        } else {
+            let duration = last.t - first.t;
+            // Downhill is −y: the +y end is raised.
+            let a = (last.velocity[1] - first.velocity[1]) / duration;
+            let expect = -GRAVITY * (tilt.sin() - 0.4 * tilt.cos());
+            assert!(
+                (a - expect).abs() < 0.01 * expect.abs(),
+                "a = {a} vs {expect}"
+            );
+        }
+    }
+}
+
+#[test]
+fn engine_runs_are_bit_identical() {
+    let sc = scene("tripod.toml", &["engine.cycles=3"]);
+    let a = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let b = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    assert!(a.run.records == b.run.records);
+}
