@@ -64,22 +64,32 @@
       <origin xyz="0 0 0.0005" rpy="0 0 0"/>
       <geometry><box size="0.006 0.003 0.001"/></geometry>
     </collision>
+    <visual name="tip_1_pin_left">
+      <origin xyz="-0.0025 0 0.0025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0003" length="0.003"/></geometry>
+      <material name="aluminium"/>
+    </visual>
     <visual name="tip_1_sphere_left">
-      <origin xyz="-0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="-0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
       <material name="nylon"/>
     </visual>
     <collision name="tip_1_sphere_left">
-      <origin xyz="-0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="-0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
     </collision>
+    <visual name="tip_1_pin_right">
+      <origin xyz="0.0025 0 0.0025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0003" length="0.003"/></geometry>
+      <material name="aluminium"/>
+    </visual>
     <visual name="tip_1_sphere_right">
-      <origin xyz="0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
       <material name="nylon"/>
     </visual>
     <collision name="tip_1_sphere_right">
-      <origin xyz="0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
     </collision>
   </link>
@@ -126,22 +136,32 @@
       <origin xyz="0 0 0.0005" rpy="0 0 0"/>
       <geometry><box size="0.006 0.003 0.001"/></geometry>
     </collision>
+    <visual name="tip_2_pin_left">
+      <origin xyz="-0.0025 0 0.0025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0003" length="0.003"/></geometry>
+      <material name="aluminium"/>
+    </visual>
     <visual name="tip_2_sphere_left">
-      <origin xyz="-0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="-0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
       <material name="nylon"/>
     </visual>
     <collision name="tip_2_sphere_left">
-      <origin xyz="-0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="-0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
     </collision>
+    <visual name="tip_2_pin_right">
+      <origin xyz="0.0025 0 0.0025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.0003" length="0.003"/></geometry>
+      <material name="aluminium"/>
+    </visual>
     <visual name="tip_2_sphere_right">
-      <origin xyz="0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
       <material name="nylon"/>
     </visual>
     <collision name="tip_2_sphere_right">
-      <origin xyz="0.0025 0 0.002" rpy="0 0 0"/>
+      <origin xyz="0.0025 0 0.004" rpy="0 0 0"/>
       <geometry><sphere radius="0.001"/></geometry>
     </collision>
   </link>
@@ -154,17 +174,17 @@
   </joint>
   <link name="stage">
     <inertial>
-      <origin xyz="0 0 0.004" rpy="0 0 0"/>
+      <origin xyz="0 0 0.006" rpy="0 0 0"/>
       <mass value="0.006"/>
       <inertia ixx="2.045e-07" ixy="0" ixz="0" iyy="2.045e-07" iyz="0" izz="4e-07"/>
     </inertial>
     <visual name="stage_plate">
-      <origin xyz="0 0 0.004" rpy="0 0 0"/>
+      <origin xyz="0 0 0.006" rpy="0 0 0"/>
       <geometry><box size="0.02 0.02 0.003"/></geometry>
       <material name="acrylic"/>
     </visual>
     <collision name="stage_plate">
-      <origin xyz="0 0 0.004" rpy="0 0 0"/>
+      <origin xyz="0 0 0.006" rpy="0 0 0"/>
       <geometry><box size="0.02 0.02 0.003"/></geometry>
     </collision>
     <visual name="groove_left">
@@ -189,6 +209,6 @@
   <joint name="stage_float" type="floating">
     <parent link="world"/>
     <child link="stage"/>
-    <origin xyz="0 0 0.010317105" rpy="0 0 0"/>
+    <origin xyz="0 0 0.012317105" rpy="0 0 0"/>
   </joint>
 </robot>

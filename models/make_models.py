@@ -158,6 +158,9 @@ def stage():
     gamma = 0.908
     m_stage, m_tip = 6e-3, 0.5e-3
     r_s, d_s = 1.0e-3, 2.5e-3          # sphere radius, half spacing of a tip's pair
+    # Spheres sit on 3 mm pins above the tip plate, so that the groove's apex
+    # clears the plate for contact angles down to 0.5 rad (the study's range).
+    pin = 3.0e-3
     stack = (6e-3, 4e-3, 9e-3)
     ys = [-6e-3, 6e-3]
     tip_plate = (6e-3, 3e-3, 1e-3)
@@ -178,21 +181,24 @@ def stage():
         tip = inertial(m_tip, (0, 0, tip_plate[2] / 2), box_inertia(m_tip, *tip_plate))
         tip += both(f"tip_{i}_plate", (0, 0, tip_plate[2] / 2), (0, 0, 0), box(tip_plate), "aluminium")
         for side, s in (("left", -1), ("right", 1)):
-            tip += both(f"tip_{i}_sphere_{side}", (s * d_s, 0, tip_plate[2] + r_s), (0, 0, 0), sphere(r_s), "nylon")
+            tip += geom("visual", f"tip_{i}_pin_{side}", (s * d_s, 0, tip_plate[2] + pin / 2), (0, 0, 0),
+                        f'<cylinder radius="{f(0.3e-3)}" length="{f(pin)}"/>', "aluminium")
+            tip += both(f"tip_{i}_sphere_{side}", (s * d_s, 0, tip_plate[2] + pin), (0, 0, 0), sphere(r_s), "nylon")
         out.append(link(f"tip_{i}", tip))
         out.append(joint(f"stack_{i}_extension", "prismatic", f"stack_{i}", f"tip_{i}", (0, 0, stack[2]),
                          axis=(0, 1, 0), limit=(-8.5e-6, 8.5e-6, 50.0, 1.0)))
     # Stage: plate above the ridge; the frame origin is on the ridge apex.
     plate = (20e-3, 20e-3, 3e-3)
-    plate_z = 2.5e-3 + plate[2] / 2
+    # 4.5 mm above the apex: clear of the spheres for contact angles down to 0.5 rad.
+    plate_z = 4.5e-3 + plate[2] / 2
     st = inertial(m_stage, (0, 0, plate_z), box_inertia(m_stage, *plate))
     st += both("stage_plate", (0, 0, plate_z), (0, 0, 0), box(plate), "acrylic")
     for name, c, rpy, size in groove_flanks(gamma, d_s, r_s):
         st += both(name, c, rpy, box(size), "acrylic")
     out.append(link("stage", st))
     # Rest height of the apex: each flank plane at distance r_s from its sphere
-    # centre (sphere centres at z = stack + plate + r_s, x = ±d_s).
-    z_c = stack[2] + tip_plate[2] + r_s
+    # centre (sphere centres at z = stack + plate + pin, x = ±d_s).
+    z_c = stack[2] + tip_plate[2] + pin
     z_apex = z_c - (d_s * math.cos(gamma) - r_s) / math.sin(gamma)
     out.append(joint("stage_float", "floating", "world", "stage", (0, 0, z_apex)))
     out.append("</robot>\n")

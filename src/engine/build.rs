@@ -9,7 +9,7 @@
 //! `world` is fixed. The bodies' masses and inertias come from the URDF
 //! `<inertial>` elements (colliders carry no density).
 
-use super::{Actuator, EngineSetup};
+use super::EngineSetup;
 use crate::model::{DeviceDescription, JointKind, Shape};
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 use rapier3d_f64::dynamics::{RigidBodyBuilder, RigidBodyHandle, RigidBodySet};
@@ -69,6 +69,23 @@ fn vector(v: &Vector3<f64>) -> Vector {
     Vector::new(v.x, v.y, v.z)
 }
 
+/// A collider to create: body index, name, shape, pose in the body frame,
+/// and the actuator driving it (if any).
+struct Piece {
+    body: usize,
+    name: String,
+    shape: SharedShape,
+    local: Isometry3<f64>,
+    actuator: Option<usize>,
+}
+
+/// Which body each link belongs to and which actuator drives it.
+struct Plan {
+    bodies: Vec<BodyPlan>,
+    body_of: Vec<usize>,
+    actuator_of: Vec<Option<usize>>,
+}
+
 struct BodyPlan {
     fixed: bool,
     /// Pose of the body frame in the world at rest.
@@ -77,10 +94,7 @@ struct BodyPlan {
 }
 
 /// Assign links to bodies and check the joints the engine supports.
-fn plan_bodies(
-    d: &DeviceDescription,
-    setup: &EngineSetup,
-) -> Result<(Vec<BodyPlan>, Vec<usize>, Vec<Option<usize>>), BuildError> {
+fn plan_bodies(d: &DeviceDescription, setup: &EngineSetup) -> Result<Plan, BuildError> {
     let err = |problem: String| BuildError::Model {
         file: d.file.display().to_string(),
         problem,
@@ -143,7 +157,11 @@ fn plan_bodies(
             stack.push(j.child);
         }
     }
-    Ok((plans, body_of, actuator_of))
+    Ok(Plan {
+        bodies: plans,
+        body_of,
+        actuator_of,
+    })
 }
 
 /// Mass properties of a body from its links' inertials, in the body frame.
@@ -168,12 +186,11 @@ fn body_mass(d: &DeviceDescription, plan: &BodyPlan, poses: &[Isometry3<f64>]) -
             inertia[(1, 2)],
             inertia[(2, 2)],
         ]);
-        total = total
-            + MassProperties::with_inertia_matrix(
-                vector(&frame.translation.vector),
-                inertial.mass,
-                m,
-            );
+        total += MassProperties::with_inertia_matrix(
+            vector(&frame.translation.vector),
+            inertial.mass,
+            m,
+        );
     }
     total
 }
@@ -223,7 +240,11 @@ fn shape_of(
 pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     let d = &setup.description;
     let file = d.file.display().to_string();
-    let (mut plans, body_of, actuator_of) = plan_bodies(d, setup)?;
+    let Plan {
+        bodies: mut plans,
+        body_of,
+        actuator_of,
+    } = plan_bodies(d, setup)?;
     let poses = d.link_poses();
     let moving_plan = plans
         .iter()
@@ -233,7 +254,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             problem: "no free body: nothing can move".into(),
         })?;
     // Geometry of each collider in its body frame.
-    let mut pieces: Vec<(usize, String, SharedShape, Isometry3<f64>, Option<usize>)> = Vec::new();
+    let mut pieces: Vec<Piece> = Vec::new();
     for (b, plan) in plans.iter().enumerate() {
         for &l in &plan.links {
             let link = &d.links[l];
@@ -252,7 +273,13 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
                         local = plan.pose.inverse() * poses[l] * flank_pose(gamma, side, h.x, h.z);
                     }
                 }
-                pieces.push((b, name, shape, local * fix, actuator_of[l]));
+                pieces.push(Piece {
+                    body: b,
+                    name,
+                    shape,
+                    local: local * fix,
+                    actuator: actuator_of[l],
+                });
             }
         }
     }
@@ -282,7 +309,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             let mut mass = *mass;
             if let (false, Some((m, offset))) = (p.fixed, setup.payload) {
                 let com = mass.local_com + Vector::new(offset[0], offset[1], offset[2]);
-                mass = mass + MassProperties::new(com, m, Vector::ZERO);
+                mass += MassProperties::new(com, m, Vector::ZERO);
             }
             bodies.insert(
                 builder
@@ -292,7 +319,14 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
         })
         .collect();
     let mut driven = Vec::new();
-    for (b, name, shape, local, actuator) in pieces {
+    for Piece {
+        body: b,
+        name,
+        shape,
+        local,
+        actuator,
+    } in pieces
+    {
         let builder = ColliderBuilder::new(shape)
             .position(to_pose(&local))
             .density(0.0)
@@ -343,17 +377,12 @@ fn lowest_z(shape: &SharedShape, local: &Isometry3<f64>, body: &Isometry3<f64>) 
 /// Put the free body where its geometry just touches what carries it: on a
 /// track at z = 0 (free-standing device), or, for a groove rebuilt at
 /// another contact angle, at the height where its flanks touch the spheres.
-fn place_moving_body(
-    setup: &EngineSetup,
-    plans: &mut [BodyPlan],
-    moving: usize,
-    pieces: &[(usize, String, SharedShape, Isometry3<f64>, Option<usize>)],
-) {
+fn place_moving_body(setup: &EngineSetup, plans: &mut [BodyPlan], moving: usize, pieces: &[Piece]) {
     if setup.track {
         let low = pieces
             .iter()
-            .filter(|p| p.0 == moving)
-            .map(|p| lowest_z(&p.2, &p.3, &plans[moving].pose))
+            .filter(|p| p.body == moving)
+            .map(|p| lowest_z(&p.shape, &p.local, &plans[moving].pose))
             .fold(f64::INFINITY, f64::min);
         plans[moving].pose.translation.vector.z -= low;
         return;
@@ -362,24 +391,14 @@ fn place_moving_body(
         return;
     };
     // A driven sphere on a fixed body: centre (x, z) and radius in the world.
-    let sphere = pieces.iter().find_map(|(b, _, shape, local, actuator)| {
-        let ball = shape.as_ball()?;
-        (*actuator)?;
-        let c = plans[*b].pose * local.translation.vector;
+    let sphere = pieces.iter().find_map(|p| {
+        let ball = p.shape.as_ball()?;
+        p.actuator?;
+        let c = plans[p.body].pose * p.local.translation.vector;
         Some((c, ball.radius))
     });
     if let Some((c, r)) = sphere {
         let d = (c.x - plans[moving].pose.translation.vector.x).abs();
         plans[moving].pose.translation.vector.z = c.z - (d * gamma.cos() - r) / gamma.sin();
     }
-}
-
-/// Driven actuator of each collider, by handle.
-pub fn actuator_of(world: &World, collider: ColliderHandle) -> Option<&DrivenCollider> {
-    world.driven.iter().find(|d| d.collider == collider)
-}
-
-/// Names of the actuators (for messages).
-pub fn actuator_names(actuators: &[Actuator]) -> Vec<&str> {
-    actuators.iter().map(|a| a.joint.as_str()).collect()
 }

@@ -1,0 +1,101 @@
+//! `piezostep run` and `inspect` from the command line.
+
+mod common;
+
+use common::scene_path;
+use std::process::Command;
+
+fn piezostep(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_piezostep"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+#[test]
+fn run_writes_the_summary_with_rom_and_relative_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_path("tripod.toml");
+    let o = piezostep(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--set",
+        "engine.cycles=4",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "mean_velocity",
+        "p2p_velocity",
+        "p2p_position",
+        "fixed_point",
+        "contraction",
+        "contraction_worst",
+        "settling_cycles",
+        "settling_cycles_estimate",
+        "stick_fraction",
+    ] {
+        assert!(j.get(key).is_some(), "missing {key}");
+        assert!(j["rom"].get(key).is_some(), "rom lacks {key}");
+    }
+    // relative_error is (3-D − ROM)/|ROM| of the printed values.
+    let (a, b) = (
+        j["mean_velocity"].as_f64().unwrap(),
+        j["rom"]["mean_velocity"].as_f64().unwrap(),
+    );
+    assert!(
+        (j["relative_error"]["mean_velocity"].as_f64().unwrap() - (a - b) / b.abs()).abs() < 1e-12
+    );
+    for file in [
+        "engine_body.csv",
+        "engine_contacts.csv",
+        "engine_summary.json",
+    ] {
+        assert!(dir.path().join(file).exists(), "{file}");
+    }
+    // The body CSV's velocity reproduces the summary's mean over the last cycle
+    // (log_every = 10 samples of dt = 1e-5: T = 0.01 s is 100 rows).
+    let mut rdr = csv::Reader::from_path(dir.path().join("engine_body.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+    let y = |r: &csv::StringRecord| r[2].parse::<f64>().unwrap();
+    let n = rows.len();
+    let mean = (y(&rows[n - 1]) - y(&rows[n - 101])) / 0.01;
+    assert!((mean - a).abs() < 1e-9 * a.abs().max(1e-3), "{mean} vs {a}");
+}
+
+#[test]
+fn run_rejects_a_time_step_too_large_for_the_waveform() {
+    let scene = scene_path("stage.toml");
+    let o = piezostep(&[
+        "run",
+        scene.to_str().unwrap(),
+        "--set",
+        "engine.dt=1e-4",
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("engine.dt") && e.contains("T/200") && e.contains("stage.toml"),
+        "{e}"
+    );
+}
+
+#[test]
+fn inspect_prints_the_tree_and_drivable_joints() {
+    let m = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/dual_stack_stage.urdf");
+    let o = piezostep(&["inspect", m.to_str().unwrap()]);
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("stage_float (floating)")
+            && out.contains("drivable joints")
+            && out.contains("stack_2_extension"),
+        "{out}"
+    );
+    let bad = piezostep(&["inspect", "no/such.urdf"]);
+    assert_eq!(bad.status.code(), Some(2));
+}

@@ -1,0 +1,157 @@
+//! The 3-D two-stack stage against model B, the groove's wedge, and wear.
+
+mod common;
+
+use common::{scene, scene_path};
+use piezostep::job::drive_waveform;
+use piezostep::job::engine::run_3d;
+use piezostep::rom::GRAVITY;
+
+#[test]
+fn stage_matches_model_b_in_single_and_dual_mode() {
+    // Tolerances from the issue: v̄ within 2 % of model B at φ = 0 and 1/2,
+    // and at φ = 1/2 the oscillation at most 5 % of the φ = 0 value. At
+    // dt = 1e-6 (2000 steps per period) measured: −0.5 % (φ = 0), −0.4 %
+    // (φ = 1/2), oscillation ratio 0.5 %.
+    let single = run_3d(
+        &scene("stage.toml", &["drive.phase=0", "engine.cycles=20"]),
+        &scene_path("stage.toml"),
+        |_| {},
+    )
+    .unwrap();
+    let dual = run_3d(
+        &scene("stage.toml", &["engine.cycles=20"]),
+        &scene_path("stage.toml"),
+        |_| {},
+    )
+    .unwrap();
+    for (name, r) in [("φ = 0", &single), ("φ = 1/2", &dual)] {
+        let e = r.summary.relative_error["mean_velocity"];
+        assert!(e.abs() < 0.02, "{name}: v̄ off by {:+.3} %", e * 100.0);
+    }
+    let ratio = dual.summary.core.p2p_velocity / single.summary.core.p2p_velocity;
+    assert!(ratio < 0.05, "dual/single oscillation {ratio}");
+    // Single mode: the p2p velocity itself agrees with model B (3 %).
+    assert!(single.summary.relative_error["p2p_velocity"].abs() < 0.03);
+}
+
+#[test]
+fn groove_contact_angle_sets_the_wedge_factor() {
+    // Four contacts, normal N = M g / (4 sin γ_c) each (MODEL §1B): the
+    // friction available per actuator is 2 μ N = μ M g / (2 sin γ_c). This
+    // holds while the spheres slide along the groove (dual mode: both
+    // actuators slip all the time); at rest, static friction across the
+    // flanks carries part of the weight and the split is indeterminate.
+    // Mean over the last cycle, 1 %.
+    for gamma in [0.5, 0.908, 1.4] {
+        let sc = scene(
+            "stage.toml",
+            &["engine.cycles=4", &format!("stage.contact_angle={gamma}")],
+        );
+        let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+        let expect = 0.006 * GRAVITY / (4.0 * f64::sin(gamma));
+        let spheres: Vec<f64> = r
+            .summary
+            .contacts
+            .iter()
+            .map(|c| c.mean_normal_force)
+            .collect();
+        assert_eq!(spheres.len(), 4, "{:?}", r.summary.contacts);
+        for n in spheres {
+            assert!(
+                (n - expect).abs() < 0.01 * expect,
+                "γ = {gamma}: N = {n} vs {expect}"
+            );
+        }
+    }
+}
+
+#[test]
+fn worn_actuator_pulls_the_stage_toward_its_tip_velocity() {
+    // Wear raises the friction of actuator 2's spheres by 50 % (MODEL §1B:
+    // worn spheres on one actuator pull the stage velocity toward that
+    // actuator's tip velocity). In dual mode the stage's velocity
+    // oscillation then follows ẏ₂ (positive covariance over the last cycle).
+    // (v̄ itself is not compared with model B here: the 3-D stage's pitch
+    // load transfer, tested below, biases it by which actuator is worn.)
+    let sets = ["engine.cycles=20", "engine.friction_scale=[1.0, 1.5]"];
+    let sc = scene("stage.toml", &sets);
+    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let drive = drive_waveform(&sc).unwrap();
+    let (tip1, tip2) = (drive, drive.with_phase(sc.drive.phase));
+    let per = (1.0 / sc.drive.frequency / r.run.dt).round() as usize;
+    let recs = &r.run.records[r.run.records.len() - per..];
+    let mean_v = recs.iter().map(|s| s.velocity[1]).sum::<f64>() / recs.len() as f64;
+    // Covariance of the stage's velocity oscillation with each tip velocity.
+    let cov = |tip: &piezostep::waveform::Waveform| {
+        recs.iter()
+            .map(|s| (s.velocity[1] - mean_v) * tip.velocity(s.t))
+            .sum::<f64>()
+            / recs.len() as f64
+    };
+    let (c1, c2) = (cov(&tip1), cov(&tip2));
+    // In phase with the worn actuator's tip, in antiphase with the other
+    // (without wear both vanish: the dual-mode velocity is constant).
+    assert!(
+        c2 > 0.0 && c1 < 0.0,
+        "cov with tip 2 {c2:e} vs tip 1 {c1:e}"
+    );
+    // And the wear brings the oscillation back (dual mode is no longer balanced).
+    assert!(r.summary.core.p2p_velocity > 10.0 * 1e-5);
+}
+
+#[test]
+fn pitch_load_transfer_follows_the_moment_balance() {
+    // Friction acts at the contacts, a height h below the stage's centre of
+    // mass, so accelerating the stage along +y loads the rear actuator
+    // (stack 1, y = −L/2) and unloads the front one: with no pitch
+    // acceleration, (N₁ − N₂) L/2 = M a h for the vertical loads. A 1-D model
+    // has no such term; it is why wear on the rear or the front actuator
+    // biases v̄ differently in 3-D. Single mode (large accelerations);
+    // least-squares slope of N₁ − N₂ against a, within 10 % (the pitch
+    // mode of the contact springs adds a small dynamic part).
+    let sc = scene(
+        "stage.toml",
+        &["drive.phase=0", "engine.cycles=6", "engine.log_every=1"],
+    );
+    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let run = &r.run;
+    let gamma = sc.stage.contact_angle;
+    let start = run.contacts.len() / 3;
+    let (mut sxx, mut sxy, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut h_sum = 0.0;
+    for (k, samples) in &run.contacts[start..] {
+        let a = (run.records[*k].velocity[1] - run.records[*k - 1].velocity[1]) / run.dt;
+        let vertical = |act: usize| -> f64 {
+            samples
+                .iter()
+                .zip(&run.contact_actuators)
+                .zip(&run.contact_touched)
+                .filter(|((_, a), t)| **a == act && **t)
+                .map(|((s, _), _)| s.normal_force * gamma.sin())
+                .sum()
+        };
+        let d = vertical(0) - vertical(1);
+        sxx += a * a;
+        sxy += a * d;
+        sx += a;
+        sy += d;
+        n += 1.0;
+        let contact_z = samples
+            .iter()
+            .zip(&run.contact_touched)
+            .filter(|(_, t)| **t)
+            .map(|(s, _)| s.point[2])
+            .sum::<f64>()
+            / 4.0;
+        h_sum += run.records[*k].position[2] - contact_z;
+    }
+    let slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
+    let h = h_sum / n;
+    let half_l = 6e-3;
+    let expect = 0.006 * h / half_l;
+    assert!(
+        (slope - expect).abs() < 0.1 * expect,
+        "dN/da = {slope:e} vs M h/(L/2) = {expect:e} (h = {h:e} m)"
+    );
+}
