@@ -155,3 +155,56 @@ fn pitch_load_transfer_follows_the_moment_balance() {
         "dN/da = {slope:e} vs M h/(L/2) = {expect:e} (h = {h:e} m)"
     );
 }
+
+#[test]
+fn worn_down_spheres_tip_the_stage_by_the_groove_geometry() {
+    // Actuator 2's spheres worn to 90 % of their radius r: each flank must
+    // again be r' away from its sphere centre, so the stage end above
+    // actuator 2 drops by δ / sin γ_c (δ = 0.1 r) and the stage rotates
+    // about x by −atan(δ / (L sin γ_c)), L = 12 mm between the actuators.
+    // Driven in dual mode, so that the spheres slide along y and no static
+    // friction across the flanks can jam the stage part-way (at rest it
+    // stops at 80 % of the drop: the wedge is then indeterminate). Mean over
+    // the last cycle, 5 %.
+    let sc = scene(
+        "stage.toml",
+        &["engine.cycles=4", "engine.radius_scale=[1.0, 0.9]"],
+    );
+    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let gamma = sc.stage.contact_angle;
+    let expect = -(0.1e-3 / (12e-3 * gamma.sin())).atan();
+    let about_x = r.summary.effects.roll;
+    assert!(
+        (about_x - expect).abs() < 0.05 * expect.abs(),
+        "rotation about x {about_x} vs {expect}"
+    );
+    assert_eq!(r.summary.contacts.len(), 4, "all four spheres still touch");
+}
+
+#[test]
+fn preload_springs_set_each_actuators_normal_load() {
+    // stage.preload = [P₁, P₂] is the vertical load on each actuator (model
+    // B); in 3-D the stage's weight supplies half its weight each and a
+    // spring the rest. Each sphere then carries P_i / (2 sin γ_c). Driven
+    // (dual mode), mean over the last cycle, 1 %.
+    let sc = scene(
+        "stage.toml",
+        &["engine.cycles=4", "stage.preload=[0.05, 0.03]"],
+    );
+    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let s = sc.stage.contact_angle.sin();
+    for c in &r.summary.contacts {
+        let p = if c.actuator == "stack_1_extension" {
+            0.05
+        } else {
+            0.03
+        };
+        let expect = p / (2.0 * s);
+        assert!(
+            (c.mean_normal_force - expect).abs() < 0.01 * expect,
+            "{}: {} vs {expect}",
+            c.name,
+            c.mean_normal_force
+        );
+    }
+}

@@ -390,15 +390,18 @@ fn place_moving_body(setup: &EngineSetup, plans: &mut [BodyPlan], moving: usize,
     let Some(gamma) = setup.contact_angle else {
         return;
     };
-    // A driven sphere on a fixed body: centre (x, z) and radius in the world.
-    let sphere = pieces.iter().find_map(|p| {
+    // Each driven sphere needs the apex at z = z_c − (d cos γ − r)/sin γ to
+    // touch its flank; the highest of these keeps every sphere out of the
+    // flanks (worn, smaller spheres then settle into contact).
+    let x0 = plans[moving].pose.translation.vector.x;
+    let heights = pieces.iter().filter_map(|p| {
         let ball = p.shape.as_ball()?;
         p.actuator?;
         let c = plans[p.body].pose * p.local.translation.vector;
-        Some((c, ball.radius))
+        let d = (c.x - x0).abs();
+        Some(c.z - (d * gamma.cos() - ball.radius) / gamma.sin())
     });
-    if let Some((c, r)) = sphere {
-        let d = (c.x - plans[moving].pose.translation.vector.x).abs();
-        plans[moving].pose.translation.vector.z = c.z - (d * gamma.cos() - r) / gamma.sin();
+    if let Some(z) = heights.reduce(f64::max) {
+        plans[moving].pose.translation.vector.z = z;
     }
 }

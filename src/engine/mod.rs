@@ -69,6 +69,10 @@ pub struct EngineSetup {
     pub contact_angle: Option<f64>,
     /// Extra point mass on the moving body: kg and offset from its centre of mass, m.
     pub payload: Option<(f64, [f64; 3])>,
+    /// Extra force pressing the moving body onto each actuator, N (along
+    /// −z, applied above the centroid of that actuator's spheres): a preload
+    /// spring. Indexed like `actuators`.
+    pub preload: Option<Vec<f64>>,
     /// Time to let the device settle on its contacts before driving, s.
     pub settle_time: f64,
     /// Driven time after settling, s.

@@ -91,6 +91,7 @@ pub fn run_engine(
     mut progress: impl FnMut(f64),
 ) -> Result<EngineRun, EngineError> {
     let mut world = build_world(setup)?;
+    apply_preload(setup, &mut world);
     let params = integration_parameters(setup);
     let gravity = Vector::new(setup.gravity[0], setup.gravity[1], setup.gravity[2]);
     let dt = setup.solver.dt;
@@ -170,6 +171,27 @@ pub fn run_engine(
         stick_mask,
         dt,
     })
+}
+
+/// Preload springs: constant forces on the moving body above each actuator's
+/// spheres (user forces persist across Rapier steps).
+fn apply_preload(setup: &EngineSetup, world: &mut World) {
+    let Some(forces) = &setup.preload else { return };
+    for (a, &f) in forces.iter().enumerate() {
+        let points: Vec<Vector> = world
+            .driven
+            .iter()
+            .filter(|d| d.actuator == a && world.colliders[d.collider].shape().as_ball().is_some())
+            .map(|d| world.colliders[d.collider].translation())
+            .collect();
+        if points.is_empty() || f == 0.0 {
+            continue;
+        }
+        let centre = points.iter().fold(Vector::ZERO, |s, p| s + *p) / points.len() as f64;
+        let body = &mut world.bodies[world.moving];
+        let at = Vector::new(centre.x, centre.y, body.center_of_mass().z);
+        body.add_force_at_point(Vector::new(0.0, 0.0, -f), at, true);
+    }
 }
 
 /// What each driven collider imposes in the step ending at `t` (t < 0: at rest).

@@ -51,6 +51,12 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
             }
         })
         .collect();
+    let description_mass = description
+        .links
+        .iter()
+        .filter(|l| l.name == "stage")
+        .map(|l| l.inertial.mass)
+        .sum::<f64>();
     let (tilt, roll) = (scene.track.tilt, scene.track.roll);
     // Gravity in the device frame of a track raised toward +y by `tilt` and
     // toward +x by `roll` (a unit vector times g).
@@ -68,6 +74,7 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
         gravity,
         contact_angle: (scene.device == DeviceKind::Stage).then_some(scene.stage.contact_angle),
         payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
+        preload: preload_forces(scene, &description_mass),
         settle_time: e.settle_time,
         duration: e.cycles as f64 / scene.drive.frequency,
         solver: SolverSettings {
@@ -77,6 +84,18 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
             contact_damping: e.contact_damping,
         },
     })
+}
+
+/// The stage's preload springs: `stage.preload` is the vertical load on each
+/// actuator (as in model B); the stage's weight supplies `M g cos θ / 2` of
+/// it, a spring the rest.
+fn preload_forces(scene: &Scene, stage_mass: &f64) -> Option<Vec<f64>> {
+    let loads = scene
+        .stage
+        .preload
+        .filter(|_| scene.device == DeviceKind::Stage)?;
+    let share = 0.5 * stage_mass * GRAVITY * scene.track.tilt.cos();
+    Some(loads.iter().map(|p| p - share).collect())
 }
 
 /// One contact over the steady cycle.
