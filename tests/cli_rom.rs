@@ -3,31 +3,12 @@
 
 mod common;
 
-use common::scene_path;
-use std::process::{Command, Output};
-
-fn piezostep(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_piezostep"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
+use common::{piezostep, scene_path, SUMMARY_KEYS};
+use std::process::Output;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
-
-const SUMMARY_KEYS: [&str; 9] = [
-    "mean_velocity",
-    "p2p_velocity",
-    "p2p_position",
-    "fixed_point",
-    "contraction",
-    "contraction_worst",
-    "settling_cycles",
-    "settling_cycles_estimate",
-    "stick_fraction",
-];
 
 #[test]
 fn rom_writes_csv_and_json_and_json_mode_prints_only_json() {

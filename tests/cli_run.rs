@@ -2,15 +2,7 @@
 
 mod common;
 
-use common::scene_path;
-use std::process::Command;
-
-fn piezostep(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_piezostep"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
+use common::{piezostep, scene_path, SUMMARY_KEYS};
 
 #[test]
 fn run_writes_the_summary_with_rom_and_relative_errors() {
@@ -27,17 +19,7 @@ fn run_writes_the_summary_with_rom_and_relative_errors() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for key in [
-        "mean_velocity",
-        "p2p_velocity",
-        "p2p_position",
-        "fixed_point",
-        "contraction",
-        "contraction_worst",
-        "settling_cycles",
-        "settling_cycles_estimate",
-        "stick_fraction",
-    ] {
+    for key in SUMMARY_KEYS {
         assert!(j.get(key).is_some(), "missing {key}");
         assert!(j["rom"].get(key).is_some(), "rom lacks {key}");
     }

@@ -67,32 +67,36 @@ fn print_human(s: &Summary, dir: &std::path::Path) {
         " (NOT converged: raise simulation.max_cycles)"
     };
     println!("  steady state from cycle {}{}", s.steady_cycle, steady);
-    println!("  mean velocity        {}", mm_s(s.mean_velocity));
+    println!("  mean velocity        {}", mm_s(s.core.mean_velocity));
     let bound = s.bounds.p2p_velocity_max.map_or(String::new(), |b| {
         format!("   (bound μ_k g/2f = {})", mm_s(b))
     });
-    println!("  p2p velocity         {}{}", mm_s(s.p2p_velocity), bound);
-    println!("  p2p position         {:.4} µm", s.p2p_position * 1e6);
+    println!(
+        "  p2p velocity         {}{}",
+        mm_s(s.core.p2p_velocity),
+        bound
+    );
+    println!("  p2p position         {:.4} µm", s.core.p2p_position * 1e6);
     if let Some(v) = s.bounds.half_period_velocity {
         println!(
             "  half-period velocity {}   (constant velocity at φ = 1/2)",
             mm_s(v)
         );
     }
-    println!("  fixed point X*       {}", mm_s(s.fixed_point));
+    println!("  fixed point X*       {}", mm_s(s.core.fixed_point));
     println!(
         "  contraction γ, γ*    {:.4}, {:.4}",
-        s.contraction, s.contraction_worst
+        s.core.contraction, s.core.contraction_worst
     );
     let k = |c: Option<usize>| c.map_or("—".into(), |c| c.to_string());
     println!(
         "  settling κ, κ_est    {}, {}",
-        k(s.settling_cycles),
-        k(s.settling_cycles_estimate)
+        k(s.core.settling_cycles),
+        k(s.core.settling_cycles_estimate)
     );
     println!(
         "  stick fraction       {:.4} (potential {:?})",
-        s.stick_fraction,
+        s.core.stick_fraction,
         s.potential_stick_fraction
             .iter()
             .map(|f| format!("{f:.4}"))

@@ -2,7 +2,8 @@
 //! reduced-order comparison.
 
 use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
-use crate::job::engine::{run_3d, CoreSummary, EngineSummary};
+use crate::job::engine::{run_3d, EngineSummary};
+use crate::record::CoreSummary;
 use crate::record::{write_engine_body, write_engine_contacts};
 use crate::scene::load_scene;
 

@@ -6,13 +6,18 @@
 //! the contact's surface velocity (see [`super::hooks`]); this keeps the tip's
 //! own inertia (a few mg) out of the stiff contact problem. A floating joint
 //! (or a root that is not `world`) makes a free dynamic body; a root named
-//! `world` is fixed. The bodies' masses and inertias come from the URDF
+//! `world` is fixed. Revolute, continuous and undriven prismatic joints make
+//! their child a body of its own, joined to the parent by a Rapier joint
+//! (with the URDF limits). The bodies' masses and inertias come from the URDF
 //! `<inertial>` elements (colliders carry no density).
 
 use super::EngineSetup;
 use crate::model::{DeviceDescription, JointKind, Shape};
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
-use rapier3d_f64::dynamics::{RigidBodyBuilder, RigidBodyHandle, RigidBodySet};
+use rapier3d_f64::dynamics::{
+    GenericJointBuilder, ImpulseJointSet, JointAxesMask, JointAxis, RigidBodyBuilder,
+    RigidBodyHandle, RigidBodySet,
+};
 use rapier3d_f64::geometry::{ColliderBuilder, ColliderHandle, ColliderSet, SharedShape};
 use rapier3d_f64::math::{Pose, Vector};
 use rapier3d_f64::parry::mass_properties::MassProperties;
@@ -53,6 +58,8 @@ pub struct World {
     pub bodies: RigidBodySet,
     /// Colliders.
     pub colliders: ColliderSet,
+    /// Articulations (revolute, continuous, undriven prismatic joints).
+    pub joints: ImpulseJointSet,
     /// The moving (dynamic) body whose motion is the device's output.
     pub moving: RigidBodyHandle,
     /// Driven tip colliders.
@@ -79,11 +86,32 @@ struct Piece {
     actuator: Option<usize>,
 }
 
-/// Which body each link belongs to and which actuator drives it.
+/// Which body each link belongs to and which actuator drives it, and the
+/// articulations between bodies.
 struct Plan {
     bodies: Vec<BodyPlan>,
     body_of: Vec<usize>,
     actuator_of: Vec<Option<usize>>,
+    joints: Vec<JointPlan>,
+}
+
+/// A revolute, continuous or (undriven) prismatic joint between two bodies.
+struct JointPlan {
+    parent: usize,
+    child: usize,
+    kind: JointKind,
+    /// Joint frame in the parent body's frame, x axis along the joint axis.
+    frame_parent: Isometry3<f64>,
+    /// Joint frame in the child body's frame.
+    frame_child: Isometry3<f64>,
+    limits: Option<(f64, f64)>,
+}
+
+/// A rotation taking the x axis to `axis` (Rapier's joints act along local x).
+fn x_to(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(&Vector3::x(), axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+    })
 }
 
 struct BodyPlan {
@@ -124,6 +152,7 @@ fn plan_bodies(d: &DeviceDescription, setup: &EngineSetup) -> Result<Plan, Build
     }];
     let mut body_of = vec![0usize; d.links.len()];
     let mut actuator_of: Vec<Option<usize>> = vec![None; d.links.len()];
+    let mut joints = Vec::new();
     let mut stack = vec![d.root];
     while let Some(l) = stack.pop() {
         for j in d.child_joints(l) {
@@ -143,10 +172,29 @@ fn plan_bodies(d: &DeviceDescription, setup: &EngineSetup) -> Result<Plan, Build
                     plans.len() - 1
                 }
                 (kind, _) => {
-                    return Err(err(format!(
-                        "joint '{}' ({kind:?}, not driven) is not supported by the engine yet: use fixed, floating, or name it an actuator",
-                        j.name
-                    )))
+                    // Articulated: its own body, joined to the parent's.
+                    plans.push(BodyPlan {
+                        fixed: false,
+                        pose: poses[j.child],
+                        links: vec![],
+                    });
+                    let child = plans.len() - 1;
+                    let parent = body_of[l];
+                    let align =
+                        Isometry3::from_parts(Vector3::zeros().into(), x_to(&j.axis.into_inner()));
+                    joints.push(JointPlan {
+                        parent,
+                        child,
+                        kind,
+                        frame_parent: plans[parent].pose.inverse() * poses[l] * j.origin * align,
+                        frame_child: align,
+                        limits: if kind == JointKind::Continuous {
+                            None
+                        } else {
+                            j.limits
+                        },
+                    });
+                    child
                 }
             };
             if actuator_of[l].is_some() && actuator_of[j.child].is_none() {
@@ -161,6 +209,7 @@ fn plan_bodies(d: &DeviceDescription, setup: &EngineSetup) -> Result<Plan, Build
         bodies: plans,
         body_of,
         actuator_of,
+        joints,
     })
 }
 
@@ -212,6 +261,7 @@ pub fn flank_pose(gamma: f64, side: f64, hw: f64, ht: f64) -> Isometry3<f64> {
 fn shape_of(
     shape: &Shape,
     radius_scale: f64,
+    fixed: bool,
     file: &str,
 ) -> Result<(SharedShape, Isometry3<f64>), BuildError> {
     let z_to_y = Isometry3::from_parts(
@@ -224,15 +274,56 @@ fn shape_of(
         // URDF cylinders run along z, Rapier's along y.
         Shape::Cylinder(r, hl) => (SharedShape::cylinder(*hl, *r), z_to_y),
         Shape::Capsule(r, hl) => (SharedShape::capsule_z(*hl, *r), Isometry3::identity()),
-        Shape::Mesh(path, _) => {
-            return Err(BuildError::Model {
-                file: file.to_string(),
-                problem: format!(
-                    "mesh collision '{}' is not supported by the engine yet (use primitives)",
-                    path.display()
-                ),
-            })
-        }
+        Shape::Mesh(path, scale) => (mesh_shape(path, scale, fixed, file)?, Isometry3::identity()),
+    })
+}
+
+/// An STL mesh (stl_io): a triangle mesh on a fixed body, its convex hull on
+/// a moving one (Rapier's dynamic bodies need convex pieces).
+fn mesh_shape(
+    path: &std::path::Path,
+    scale: &Vector3<f64>,
+    fixed: bool,
+    file: &str,
+) -> Result<SharedShape, BuildError> {
+    let err = |problem: String| BuildError::Model {
+        file: file.to_string(),
+        problem,
+    };
+    let mut reader =
+        std::fs::File::open(path).map_err(|e| err(format!("mesh {}: {e}", path.display())))?;
+    let mesh = stl_io::read_stl(&mut reader).map_err(|e| {
+        err(format!(
+            "mesh {}: not a readable STL file: {e}",
+            path.display()
+        ))
+    })?;
+    let vertices: Vec<Vector> = mesh
+        .vertices
+        .iter()
+        .map(|v| {
+            Vector::new(
+                v.0[0] as f64 * scale.x,
+                v.0[1] as f64 * scale.y,
+                v.0[2] as f64 * scale.z,
+            )
+        })
+        .collect();
+    let shape = if fixed {
+        let indices = mesh
+            .faces
+            .iter()
+            .map(|f| f.vertices.map(|i| i as u32))
+            .collect();
+        SharedShape::trimesh(vertices, indices).ok()
+    } else {
+        SharedShape::convex_hull(&vertices)
+    };
+    shape.ok_or_else(|| {
+        err(format!(
+            "mesh {}: degenerate (no volume or no triangles)",
+            path.display()
+        ))
     })
 }
 
@@ -244,6 +335,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
         bodies: mut plans,
         body_of,
         actuator_of,
+        joints: joint_plans,
     } = plan_bodies(d, setup)?;
     let poses = d.link_poses();
     let moving_plan = plans
@@ -260,7 +352,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             let link = &d.links[l];
             for g in &link.collisions {
                 let scale = actuator_of[l].map_or(1.0, |a| setup.actuators[a].radius_scale);
-                let (shape, fix) = shape_of(&g.shape, scale, &file)?;
+                let (shape, fix) = shape_of(&g.shape, scale, plan.fixed, &file)?;
                 let name = g.name.clone().unwrap_or_else(|| link.name.clone());
                 let mut local = plan.pose.inverse() * poses[l] * g.pose;
                 if let (Some(gamma), Shape::Cuboid(h)) = (setup.contact_angle, &g.shape) {
@@ -285,6 +377,15 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     }
     // Mass properties in each body's frame, before the free body is placed.
     let masses: Vec<MassProperties> = plans.iter().map(|p| body_mass(d, p, &poses)).collect();
+    for (p, m) in plans.iter().zip(&masses) {
+        if !p.fixed && (m.mass().is_nan() || m.mass() <= 0.0) {
+            let names: Vec<&str> = p.links.iter().map(|&l| d.links[l].name.as_str()).collect();
+            return Err(BuildError::Model {
+                file: file.clone(),
+                problem: format!("moving body of links {names:?} has mass {} kg: a free body needs <inertial> mass > 0", m.mass()),
+            });
+        }
+    }
     let axes: Vec<Vector3<f64>> = setup
         .actuators
         .iter()
@@ -347,10 +448,26 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     if setup.track {
         add_track(&mut bodies, &mut colliders, setup.mu_k);
     }
+    let mut joints = ImpulseJointSet::new();
+    for j in &joint_plans {
+        let (locked, free) = match j.kind {
+            JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+            _ => (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX),
+        };
+        let mut builder = GenericJointBuilder::new(locked)
+            .local_frame1(to_pose(&j.frame_parent))
+            .local_frame2(to_pose(&j.frame_child))
+            .contacts_enabled(false);
+        if let Some((lo, hi)) = j.limits {
+            builder = builder.limits(free, [lo, hi]);
+        }
+        joints.insert(handles[j.parent], handles[j.child], builder.build(), true);
+    }
     let placed = to_pose(&plans[moving_plan].pose);
     Ok(World {
         bodies,
         colliders,
+        joints,
         moving: handles[moving_plan],
         driven,
         initial_com: placed * masses[moving_plan].local_com,

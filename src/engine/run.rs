@@ -5,8 +5,8 @@ use super::contacts::{ContactSample, ContactTracker};
 use super::hooks::{TipContact, TipHooks};
 use super::EngineSetup;
 use rapier3d_f64::dynamics::{
-    CCDSolver, FrictionModel, ImpulseJointSet, IntegrationParameters, IslandManager,
-    MultibodyJointSet, SoftBodySet, SpringCoefficients,
+    CCDSolver, FrictionModel, IntegrationParameters, IslandManager, MultibodyJointSet, SoftBodySet,
+    SpringCoefficients,
 };
 use rapier3d_f64::geometry::{BroadPhaseBvh, NarrowPhase};
 use rapier3d_f64::math::Vector;
@@ -244,7 +244,6 @@ struct Simulation {
     islands: IslandManager,
     broad: BroadPhaseBvh,
     narrow: NarrowPhase,
-    impulse_joints: ImpulseJointSet,
     multibody_joints: MultibodyJointSet,
     soft_bodies: SoftBodySet,
     ccd: CCDSolver,
@@ -266,7 +265,7 @@ impl Simulation {
             &mut self.narrow,
             &mut world.bodies,
             &mut world.colliders,
-            &mut self.impulse_joints,
+            &mut world.joints,
             &mut self.multibody_joints,
             &mut self.soft_bodies,
             &mut self.ccd,

@@ -6,7 +6,7 @@ use crate::analysis::series::{ObservedSettling, Series};
 use crate::analysis::{settling_estimate, CycleMetrics};
 use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
 use crate::model::load_urdf;
-use crate::record::Summary;
+use crate::record::{CoreSummary, Summary};
 use crate::rom::GRAVITY;
 use crate::scene::{DeviceKind, Scene, TipMode};
 use serde::Serialize;
@@ -130,62 +130,6 @@ pub struct Effects3d {
     pub roll: f64,
 }
 
-/// The nine summary keys every engine reports.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct CoreSummary {
-    /// m/s.
-    pub mean_velocity: f64,
-    /// m/s.
-    pub p2p_velocity: f64,
-    /// m.
-    pub p2p_position: f64,
-    /// m/s.
-    pub fixed_point: f64,
-    /// γ (3-D: observed per-cycle decay).
-    pub contraction: f64,
-    /// γ* (3-D: largest observed per-cycle decay).
-    pub contraction_worst: f64,
-    /// κ.
-    pub settling_cycles: Option<usize>,
-    /// κ_est.
-    pub settling_cycles_estimate: Option<usize>,
-    /// Fraction of the steady cycle sticking.
-    pub stick_fraction: f64,
-}
-
-impl CoreSummary {
-    fn of_rom(s: &Summary) -> Self {
-        CoreSummary {
-            mean_velocity: s.mean_velocity,
-            p2p_velocity: s.p2p_velocity,
-            p2p_position: s.p2p_position,
-            fixed_point: s.fixed_point,
-            contraction: s.contraction,
-            contraction_worst: s.contraction_worst,
-            settling_cycles: s.settling_cycles,
-            settling_cycles_estimate: s.settling_cycles_estimate,
-            stick_fraction: s.stick_fraction,
-        }
-    }
-
-    fn fields(&self) -> Vec<(&'static str, Option<f64>)> {
-        vec![
-            ("mean_velocity", Some(self.mean_velocity)),
-            ("p2p_velocity", Some(self.p2p_velocity)),
-            ("p2p_position", Some(self.p2p_position)),
-            ("fixed_point", Some(self.fixed_point)),
-            ("contraction", Some(self.contraction)),
-            ("contraction_worst", Some(self.contraction_worst)),
-            ("settling_cycles", self.settling_cycles.map(|c| c as f64)),
-            (
-                "settling_cycles_estimate",
-                self.settling_cycles_estimate.map(|c| c as f64),
-            ),
-            ("stick_fraction", Some(self.stick_fraction)),
-        ]
-    }
-}
-
 /// The JSON summary of `piezostep run`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct EngineSummary {
@@ -266,7 +210,7 @@ pub fn run_3d(
         ),
         stick_fraction: metrics.stick_fraction,
     };
-    let rom_core = rom.as_ref().ok().map(CoreSummary::of_rom);
+    let rom_core = rom.as_ref().ok().map(|s| s.core.clone());
     let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
         core.fields()
             .into_iter()

@@ -8,4 +8,4 @@ pub use csv_out::{
     write_engine_body, write_engine_contacts, write_poincare, write_switches, write_timeseries,
     TimeSeriesSpec,
 };
-pub use summary::{MapSummary, Summary};
+pub use summary::{CoreSummary, MapSummary, Summary};

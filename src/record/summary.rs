@@ -6,6 +6,49 @@ use crate::job::{Bounds, RomReport};
 use crate::rom::Device;
 use serde::Serialize;
 
+/// The nine summary keys every engine (ROM and 3-D) reports.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CoreSummary {
+    /// m/s.
+    pub mean_velocity: f64,
+    /// m/s.
+    pub p2p_velocity: f64,
+    /// m.
+    pub p2p_position: f64,
+    /// m/s.
+    pub fixed_point: f64,
+    /// γ (3-D: observed per-cycle decay).
+    pub contraction: f64,
+    /// γ* (3-D: largest observed per-cycle decay).
+    pub contraction_worst: f64,
+    /// κ.
+    pub settling_cycles: Option<usize>,
+    /// κ_est.
+    pub settling_cycles_estimate: Option<usize>,
+    /// Fraction of the steady cycle sticking.
+    pub stick_fraction: f64,
+}
+
+impl CoreSummary {
+    /// The keys and values (`None` where undefined), in order.
+    pub fn fields(&self) -> Vec<(&'static str, Option<f64>)> {
+        vec![
+            ("mean_velocity", Some(self.mean_velocity)),
+            ("p2p_velocity", Some(self.p2p_velocity)),
+            ("p2p_position", Some(self.p2p_position)),
+            ("fixed_point", Some(self.fixed_point)),
+            ("contraction", Some(self.contraction)),
+            ("contraction_worst", Some(self.contraction_worst)),
+            ("settling_cycles", self.settling_cycles.map(|c| c as f64)),
+            (
+                "settling_cycles_estimate",
+                self.settling_cycles_estimate.map(|c| c as f64),
+            ),
+            ("stick_fraction", Some(self.stick_fraction)),
+        ]
+    }
+}
+
 /// One Poincaré map in the summary.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct MapSummary {
@@ -20,24 +63,9 @@ pub struct MapSummary {
 /// Summary of a reduced-order run.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Summary {
-    /// Average steady velocity v̄, m/s.
-    pub mean_velocity: f64,
-    /// Peak-to-peak steady velocity, m/s.
-    pub p2p_velocity: f64,
-    /// Peak-to-peak of the detrended steady position, m.
-    pub p2p_position: f64,
-    /// Fixed point X* of the map at the period start, m/s.
-    pub fixed_point: f64,
-    /// Contraction γ of the map at the period start.
-    pub contraction: f64,
-    /// γ*: the largest contraction over the shifted maps.
-    pub contraction_worst: f64,
-    /// κ: settling cycles from rest (cycle 1 is the first).
-    pub settling_cycles: Option<usize>,
-    /// κ_est from γ*.
-    pub settling_cycles_estimate: Option<usize>,
-    /// Fraction of the steady period during which the body sticks to a tip.
-    pub stick_fraction: f64,
+    /// The nine keys every engine reports.
+    #[serde(flatten)]
+    pub core: CoreSummary,
     /// Scene name.
     pub scene: String,
     /// "A" (tripod) or "B" (stage).
@@ -71,15 +99,17 @@ impl Summary {
     pub fn new(report: &RomReport, scene: &str, model: &str) -> Self {
         let m = &report.metrics;
         Summary {
-            mean_velocity: m.mean_velocity,
-            p2p_velocity: m.p2p_velocity,
-            p2p_position: m.p2p_position,
-            fixed_point: report.maps[0].fixed_point,
-            contraction: report.contraction(),
-            contraction_worst: report.contraction_worst(),
-            settling_cycles: report.settling.cycles,
-            settling_cycles_estimate: report.settling_estimate,
-            stick_fraction: m.stick_fraction,
+            core: CoreSummary {
+                mean_velocity: m.mean_velocity,
+                p2p_velocity: m.p2p_velocity,
+                p2p_position: m.p2p_position,
+                fixed_point: report.maps[0].fixed_point,
+                contraction: report.contraction(),
+                contraction_worst: report.contraction_worst(),
+                settling_cycles: report.settling.cycles,
+                settling_cycles_estimate: report.settling_estimate,
+                stick_fraction: m.stick_fraction,
+            },
             scene: scene.to_string(),
             model: model.to_string(),
             tip: match report.device {

@@ -50,3 +50,24 @@ pub fn mean_velocity_exact_and_fixed_step(
         (r.position[cycles] - r.position[cycles - 1]) / period,
     )
 }
+
+/// Run the built binary with `args`.
+pub fn piezostep(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+/// The nine summary keys every engine reports.
+pub const SUMMARY_KEYS: [&str; 9] = [
+    "mean_velocity",
+    "p2p_velocity",
+    "p2p_position",
+    "fixed_point",
+    "contraction",
+    "contraction_worst",
+    "settling_cycles",
+    "settling_cycles_estimate",
+    "stick_fraction",
+];
