@@ -74,7 +74,7 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
         gravity,
         contact_angle: (scene.device == DeviceKind::Stage).then_some(scene.stage.contact_angle),
         payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
-        preload: preload_forces(scene, &description_mass),
+        preload: preload_forces(scene),
         settle_time: e.settle_time,
         duration: e.cycles as f64 / scene.drive.frequency,
         solver: SolverSettings {
