@@ -87,14 +87,14 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
 }
 
 /// The stage's preload springs: `stage.preload` is the vertical load on each
-/// actuator (as in model B); the stage's weight supplies `M g cos θ / 2` of
-/// it, a spring the rest.
-fn preload_forces(scene: &Scene, stage_mass: &f64) -> Option<Vec<f64>> {
+/// actuator (as in model B); the stage's weight (`stage.mass`, as in model B
+/// and the URDF) supplies `M g cos θ / 2` of it, a spring the rest.
+fn preload_forces(scene: &Scene) -> Option<Vec<f64>> {
     let loads = scene
         .stage
         .preload
         .filter(|_| scene.device == DeviceKind::Stage)?;
-    let share = 0.5 * stage_mass * GRAVITY * scene.track.tilt.cos();
+    let share = 0.5 * scene.stage.mass * GRAVITY * scene.track.tilt.cos();
     Some(loads.iter().map(|p| p - share).collect())
 }
 
