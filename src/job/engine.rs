@@ -51,12 +51,6 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
             }
         })
         .collect();
-    let description_mass = description
-        .links
-        .iter()
-        .filter(|l| l.name == "stage")
-        .map(|l| l.inertial.mass)
-        .sum::<f64>();
     let (tilt, roll) = (scene.track.tilt, scene.track.roll);
     // Gravity in the device frame of a track raised toward +y by `tilt` and
     // toward +x by `roll` (a unit vector times g).
