@@ -173,3 +173,47 @@ fn engine_runs_are_bit_identical() {
     let b = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
     assert!(a.run.records == b.run.records);
 }
+
+#[test]
+fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
+    // While every tip slips (the 100 Hz tripod almost always does), Coulomb
+    // friction is μ_k ΣN, opposite to the sliding: the body's deceleration
+    // along y is μ_k g and the per-contact friction read back equals M a.
+    // Rapier's own friction solve, capped in magnitude but not direction,
+    // gave 0.878 μ_k here (the hook's K_t ŝ target fixes it). 0.5 %.
+    let sc = scene("tripod.toml", &["engine.cycles=3", "engine.log_every=1"]);
+    let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+    let run = run_engine(&setup, 1, |_| {}).unwrap();
+    let mass = 0.0276;
+    let mut checked = 0;
+    let c = &run.contacts;
+    for w in 1000..c.len() - 2 {
+        let (k, samples) = &c[w];
+        // Skip the steps around a reversal or a stick: there the sliding
+        // crosses zero within the step and the friction acts for part of it.
+        let near = &c[w - 2..=w + 2];
+        let sign = |s: &[piezostep::engine::contacts::ContactSample]| s[0].sliding[1].signum();
+        if near
+            .iter()
+            .any(|(_, s)| s.iter().any(|x| x.stick) || sign(s) != sign(samples))
+        {
+            continue;
+        }
+        let a = (run.records[*k].velocity[1] - run.records[*k - 1].velocity[1]) / run.dt;
+        let friction_y: f64 = samples.iter().map(|s| s.friction[1]).sum();
+        let normal: f64 = samples.iter().map(|s| s.normal_force).sum();
+        assert!(
+            (friction_y - mass * a).abs() < 0.005 * mass * a.abs(),
+            "friction {friction_y} vs M a {}",
+            mass * a
+        );
+        assert!(
+            (friction_y.abs() - 0.4 * normal).abs() < 0.005 * 0.4 * normal,
+            "|F| {} vs μ_k N {}",
+            friction_y.abs(),
+            0.4 * normal
+        );
+        checked += 1;
+    }
+    assert!(checked > 1500, "only {checked} all-slip steps");
+}
