@@ -1,8 +1,10 @@
 //! # piezostep
 //!
 //! A simulator for piezoelectric stick-slip steppers. Data flows one way:
-//! scene ([`scene`]) → device model ([`rom`]) → analysis ([`analysis`]) →
-//! records ([`record`]). The command-line front end ([`cli`]) holds no physics.
+//! scene ([`scene`]) → device ([`rom`] for the 1-D models; [`model`] +
+//! [`engine`] for the 3-D one) → analysis ([`analysis`]) → records
+//! ([`record`]); [`job`] wires them for each command. The command-line front
+//! end ([`cli`]) holds no physics.
 //!
 //! - [`waveform`]: the C³ 5th-order drive signal (MODEL §2);
 //! - [`poly`]: polynomials and exact root isolation used for event detection;
@@ -10,6 +12,9 @@
 //! - [`analysis`]: steady state, Poincaré maps, contraction, settling,
 //!   sticking sets, sensitivity (MODEL §5);
 //! - [`scene`]: TOML scene files, `--set` overrides and validation;
+//! - [`model`]: URDF → checked device description (urdf-rs);
+//! - [`engine`]: the Rapier world, contact hooks, stick/slip, step loop;
+//! - [`job`]: the reduced-order and 3-D jobs and their comparison;
 //! - [`record`]: CSV and JSON output.
 
 pub mod analysis;

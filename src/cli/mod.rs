@@ -27,7 +27,7 @@ pub struct SceneArgs {
     /// Override a scene value, e.g. --set drive.frequency=250 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// Output directory [default: out/<scene name>].
+    /// Output directory [default: out/SCENE_NAME].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print only the JSON summary on stdout.

@@ -113,7 +113,7 @@ pub fn write_switches(path: &Path, tr: &Trajectory, start: f64, end: f64) -> io:
     w.flush()
 }
 
-/// Write the sampled maps: offset τ (s), X (m/s), P[X] (m/s).
+/// Write the sampled maps: offset τ (s), X (m/s), P\[X\] (m/s).
 pub fn write_poincare(path: &Path, maps: &[PoincareMap]) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
     w.write_record(["offset", "x", "p_x"]).map_err(csv_error)?;

@@ -5,7 +5,7 @@
 //! - [`stage`]: model B, the stage on two stack tips (MODEL §4);
 //! - [`events`]: the exact event-driven integrator (prescribed tips);
 //! - [`tip`]: the voltage-driven tip dynamics of model A (modal ODE);
-//! - [`reference`]: a plain fixed-step integrator kept for cross-checks.
+//! - [`reference`](mod@reference): a plain fixed-step integrator kept for cross-checks.
 
 pub mod events;
 pub mod reference;
