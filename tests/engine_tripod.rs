@@ -149,9 +149,9 @@ fn below_the_static_angle_it_holds_above_it_slides_at_the_kinetic_rate() {
             assert!(max_slide < 1e-7, "sliding {max_slide} m/s while sticking");
             // Sticking throughout but for the step the pull is switched on.
             assert!(
-                run.stick_steps.iter().all(|&f| f >= 0.9999),
+                run.stick_fractions().iter().all(|&f| f >= 0.9999),
                 "{:?}",
-                run.stick_steps
+                run.stick_fractions()
             );
         } else {
             let duration = last.t - first.t;

@@ -43,12 +43,26 @@ pub struct EngineRun {
     pub settled_position: [f64; 3],
     /// Body centre of mass as placed (geometry just touching), m.
     pub initial_position: [f64; 3],
-    /// Fraction of steps in which each contact sticks.
-    pub stick_steps: Vec<f64>,
     /// Per driven step (aligned with `records[1..]`): bit i set if contact i sticks.
     pub stick_mask: Vec<u64>,
     /// Time step, s.
     pub dt: f64,
+}
+
+impl EngineRun {
+    /// Fraction of driven steps in which each contact sticks (from `stick_mask`).
+    pub fn stick_fractions(&self) -> Vec<f64> {
+        let steps = self.stick_mask.len().max(1) as f64;
+        (0..self.contact_names.len())
+            .map(|i| {
+                self.stick_mask
+                    .iter()
+                    .filter(|&&m| m >> i.min(63) & 1 == 1)
+                    .count() as f64
+                    / steps
+            })
+            .collect()
+    }
 }
 
 /// Integration parameters for µm-scale stick-slip, with the reasons:
@@ -127,7 +141,6 @@ pub fn run_engine(
     let mut records = Vec::with_capacity(steps + 1);
     records.push(record(&world, 0.0));
     let mut contacts = Vec::new();
-    let mut stick_steps = vec![0usize; world.driven.len()];
     let mut stick_mask = Vec::with_capacity(steps);
     let mut touched = vec![false; world.driven.len()];
     let report = (steps / 100).max(1);
@@ -143,7 +156,6 @@ pub fn run_engine(
         let mut mask = 0u64;
         for (i, s) in samples.iter().enumerate() {
             touched[i] |= s.touching;
-            stick_steps[i] += s.stick as usize;
             mask |= (s.stick as u64) << i.min(63);
         }
         stick_mask.push(mask);
@@ -164,10 +176,6 @@ pub fn run_engine(
         contact_touched: touched,
         settled_position: settled,
         initial_position: initial,
-        stick_steps: stick_steps
-            .iter()
-            .map(|&s| s as f64 / steps.max(1) as f64)
-            .collect(),
         stick_mask,
         dt,
     })
@@ -224,11 +232,9 @@ fn tip_contacts(
 
 fn record(world: &World, t: f64) -> StepRecord {
     let b = &world.bodies[world.moving];
-    let (yaw, pitch, roll) = {
-        let q = b.rotation();
-        let (x, y, z) = q.to_euler(rapier3d_f64::math::glamx::EulerRot::ZYX);
-        (x, y, z)
-    };
+    let (yaw, pitch, roll) = b
+        .rotation()
+        .to_euler(rapier3d_f64::math::glamx::EulerRot::ZYX);
     StepRecord {
         t,
         position: b.center_of_mass().into(),
