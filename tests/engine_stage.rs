@@ -117,11 +117,12 @@ fn pitch_load_transfer_follows_the_moment_balance() {
     let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
     let run = &r.run;
     let gamma = sc.stage.contact_angle;
-    let start = run.contacts.len() / 3;
+    let start = run.frames.len() / 3;
     let (mut sxx, mut sxy, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let mut h_sum = 0.0;
-    for (k, samples) in &run.contacts[start..] {
-        let a = (run.records[*k].velocity[1] - run.records[*k - 1].velocity[1]) / run.dt;
+    for f in &run.frames[start..] {
+        let (k, samples) = (f.step, &f.contacts);
+        let a = (run.records[k].velocity[1] - run.records[k - 1].velocity[1]) / run.dt;
         let vertical = |act: usize| -> f64 {
             samples
                 .iter()

@@ -76,7 +76,7 @@ fn off_centre_payload_loads_the_legs_as_statics_says() {
     let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
     let world = build_world(&setup).unwrap();
     let run = run_engine(&setup, 1, |_| {}).unwrap();
-    let last = &run.contacts.last().unwrap().1;
+    let last = &run.frames.last().unwrap().contacts;
     // Statics from the tip positions and the loaded centre of mass.
     let tips: Vec<[f64; 3]> = last.iter().map(|s| s.point).collect();
     let com = run.records.last().unwrap().position;
@@ -136,11 +136,12 @@ fn below_the_static_angle_it_holds_above_it_slides_at_the_kinetic_rate() {
             // on (a one-step velocity error of g sin θ dt ≈ 5e-5 m/s), the
             // tip sliding speed stays at solver tolerance.
             let max_slide = run
-                .contacts
+                .frames
                 .iter()
                 .skip(10)
-                .flat_map(|(_, s)| {
-                    s.iter()
+                .flat_map(|f| {
+                    f.contacts
+                        .iter()
                         .map(|c| (c.sliding[0].powi(2) + c.sliding[1].powi(2)).sqrt())
                 })
                 .fold(0.0, f64::max);
@@ -186,20 +187,20 @@ fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
     let run = run_engine(&setup, 1, |_| {}).unwrap();
     let mass = 0.0276;
     let mut checked = 0;
-    let c = &run.contacts;
+    let c = &run.frames;
     for w in 1000..c.len() - 2 {
-        let (k, samples) = &c[w];
+        let (k, samples) = (c[w].step, &c[w].contacts);
         // Skip the steps around a reversal or a stick: there the sliding
         // crosses zero within the step and the friction acts for part of it.
         let near = &c[w - 2..=w + 2];
         let sign = |s: &[piezostep::engine::contacts::ContactSample]| s[0].sliding[1].signum();
         if near
             .iter()
-            .any(|(_, s)| s.iter().any(|x| x.stick) || sign(s) != sign(samples))
+            .any(|f| f.contacts.iter().any(|x| x.stick) || sign(&f.contacts) != sign(samples))
         {
             continue;
         }
-        let a = (run.records[*k].velocity[1] - run.records[*k - 1].velocity[1]) / run.dt;
+        let a = (run.records[k].velocity[1] - run.records[k - 1].velocity[1]) / run.dt;
         let friction_y: f64 = samples.iter().map(|s| s.friction[1]).sum();
         let normal: f64 = samples.iter().map(|s| s.normal_force).sum();
         assert!(

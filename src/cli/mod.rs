@@ -6,7 +6,9 @@ mod inspect;
 mod poincare;
 mod rom;
 mod run;
+mod view;
 
+use crate::record::rerun_log::{Destination, RecordError};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -38,12 +40,45 @@ pub struct SceneArgs {
     pub quiet: bool,
 }
 
+/// Where the Rerun recording of a run goes (`rom`, `run`).
+#[derive(Debug, clap::Args)]
+pub struct RecordArgs {
+    /// Also stream the recording to a new local Rerun viewer (`rerun` on PATH).
+    #[arg(long)]
+    pub spawn: bool,
+    /// Also stream the recording to a running viewer or server, e.g.
+    /// rerun+http://127.0.0.1:9876/proxy.
+    #[arg(long, value_name = "URL")]
+    pub connect: Option<String>,
+    /// Do not write OUT/SCENE_NAME.rrd.
+    #[arg(long)]
+    pub no_rrd: bool,
+}
+
+impl RecordArgs {
+    /// The destinations: `dir/<name>.rrd` unless `--no-rrd`, plus the live ones.
+    pub fn destination(&self, dir: &std::path::Path, name: &str) -> Destination {
+        Destination {
+            file: (!self.no_rrd).then(|| dir.join(format!("{name}.rrd"))),
+            spawn: self.spawn,
+            connect: self.connect.clone(),
+        }
+    }
+}
+
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run the reduced-order model of a scene: steady state, oscillation,
     /// Poincaré contraction, settling, sticking sets, sensitivity.
-    Rom(SceneArgs),
+    Rom {
+        /// Scene and output options.
+        #[command(flatten)]
+        args: SceneArgs,
+        /// Recording options.
+        #[command(flatten)]
+        record: RecordArgs,
+    },
     /// Sample the Poincaré maps of a scene and report X*, γ and γ*.
     Poincare {
         /// Scene and output options.
@@ -55,7 +90,24 @@ pub enum Command {
     },
     /// Run the 3-D engine (Rapier) on a scene and compare with its
     /// reduced-order model.
-    Run(SceneArgs),
+    Run {
+        /// Scene and output options.
+        #[command(flatten)]
+        args: SceneArgs,
+        /// Recording options.
+        #[command(flatten)]
+        record: RecordArgs,
+        /// Log (CSV and recording) every N-th engine step [default: the
+        /// scene's engine.log_every]; same as --set engine.log_every=N.
+        #[arg(long, value_name = "N")]
+        log_every: Option<usize>,
+    },
+    /// Open a recording (.rrd) in the Rerun viewer (`rerun` on PATH, from
+    /// pip install rerun-sdk==0.36.3).
+    View {
+        /// Recording file, e.g. out/tripod/tripod.rrd.
+        file: PathBuf,
+    },
     /// Print a URDF model's link/joint tree, masses and drivable joints.
     Inspect {
         /// URDF file, e.g. models/tripod_stepper.urdf.
@@ -96,6 +148,15 @@ impl From<crate::scene::SceneError> for Failure {
     }
 }
 
+impl From<RecordError> for Failure {
+    fn from(e: RecordError) -> Self {
+        Failure {
+            code: if e.is_input() { 2 } else { 1 },
+            message: e.to_string(),
+        }
+    }
+}
+
 impl From<std::io::Error> for Failure {
     fn from(e: std::io::Error) -> Self {
         Failure {
@@ -108,10 +169,15 @@ impl From<std::io::Error> for Failure {
 /// Run a parsed command line.
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Command::Rom(args) => rom::run(&args),
+        Command::Rom { args, record } => rom::run(&args, &record),
         Command::Poincare { args, points } => poincare::run(&args, points),
         Command::Inspect { model } => inspect::run(&model),
-        Command::Run(args) => run::run(&args),
+        Command::Run {
+            args,
+            record,
+            log_every,
+        } => run::run(&args, &record, log_every),
+        Command::View { file } => view::run(&file),
     }
 }
 

@@ -1,11 +1,15 @@
 //! `piezostep rom SCENE`: the reduced-order job with CSV/JSON output.
 
-use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use super::{mm_s, output_dir, progress_bar, Failure, RecordArgs, SceneArgs};
 use crate::job::run_rom;
-use crate::record::{write_poincare, write_switches, write_timeseries, Summary, TimeSeriesSpec};
+use crate::record::rerun_log::{self, layout};
+use crate::record::{
+    write_poincare, write_switches, write_table, write_timeseries, Summary, TimeSeriesSpec,
+    TimeSeriesTable,
+};
 use crate::scene::{load_scene, DeviceKind};
 
-pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
+pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> {
     let scene = load_scene(&args.scene, &args.sets)?;
     let name = scene.display_name(&args.scene);
     let steps = 1 + scene.analysis.poincare_shifts + 2 * scene.sensitivity_keys().len();
@@ -24,8 +28,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let s = &report.steady;
     let samples = scene.simulation.samples_per_cycle;
     let run_end = s.cycle_start + s.period;
-    write_timeseries(
-        &dir.join("run.csv"),
+    let table = TimeSeriesTable::sample(
         &s.trajectory,
         TimeSeriesSpec {
             start: 0.0,
@@ -33,7 +36,8 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
             samples_per_cycle: samples,
             relative: false,
         },
-    )?;
+    );
+    write_table(&dir.join("run.csv"), &table)?;
     write_timeseries(
         &dir.join("steady_cycle.csv"),
         &s.trajectory,
@@ -48,6 +52,11 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     write_poincare(&dir.join("poincare.csv"), &report.maps)?;
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
     std::fs::write(dir.join("summary.json"), &json)?;
+    let dest = record.destination(&dir, &name);
+    if let Some(rec) = rerun_log::open(&dest, &name, layout::rom_layout())? {
+        rerun_log::log_rom_report(&rec, &report, &table, &summary)?;
+        rerun_log::close(rec)?;
+    }
     if args.json {
         println!("{json}");
     } else {

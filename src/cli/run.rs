@@ -1,14 +1,22 @@
 //! `piezostep run SCENE`: the 3-D engine with CSV/JSON output and the
 //! reduced-order comparison.
 
-use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use super::{mm_s, output_dir, progress_bar, Failure, RecordArgs, SceneArgs};
 use crate::job::engine::{run_3d, EngineSummary};
+use crate::record::rerun_log::{self, layout};
 use crate::record::CoreSummary;
 use crate::record::{write_engine_body, write_engine_contacts};
 use crate::scene::load_scene;
 
-pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
-    let scene = load_scene(&args.scene, &args.sets)?;
+pub(super) fn run(
+    args: &SceneArgs,
+    record: &RecordArgs,
+    log_every: Option<usize>,
+) -> Result<(), Failure> {
+    // --log-every is `--set engine.log_every=N`, validated with the scene.
+    let mut sets = args.sets.clone();
+    sets.extend(log_every.map(|n| format!("engine.log_every={n}")));
+    let scene = load_scene(&args.scene, &sets)?;
     let name = scene.display_name(&args.scene);
     let bar = progress_bar(args, 1000);
     bar.set_message("3-D engine");
@@ -17,11 +25,19 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     })?;
     bar.finish_and_clear();
     let dir = output_dir(args, &name)?;
-    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
-    write_engine_body(&dir.join("engine_body.csv"), &report.run, log_every)?;
+    write_engine_body(
+        &dir.join("engine_body.csv"),
+        &report.run,
+        report.rom_velocity.as_deref(),
+    )?;
     write_engine_contacts(&dir.join("engine_contacts.csv"), &report.run)?;
     let json = serde_json::to_string_pretty(&report.summary).expect("summary serializes");
     std::fs::write(dir.join("engine_summary.json"), &json)?;
+    let dest = record.destination(&dir, &name);
+    if let Some(rec) = rerun_log::open(&dest, &name, layout::engine_layout())? {
+        rerun_log::log_engine_report(&rec, &report)?;
+        rerun_log::close(rec)?;
+    }
     if args.json {
         println!("{json}");
     } else {

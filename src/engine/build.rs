@@ -12,7 +12,7 @@
 //! `<inertial>` elements (colliders carry no density).
 
 use super::EngineSetup;
-use crate::model::{DeviceDescription, JointKind, Shape};
+use crate::model::{read_stl, DeviceDescription, Geometry, JointKind, Shape};
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 use rapier3d_f64::dynamics::{
     GenericJointBuilder, ImpulseJointSet, JointAxesMask, JointAxis, RigidBodyBuilder,
@@ -66,6 +66,40 @@ pub struct World {
     pub driven: Vec<DrivenCollider>,
     /// Centre of mass of the moving body as placed, world frame, m.
     pub initial_com: Vector,
+    /// Every body, in creation order (the order of [`LinkPlacement::body`]).
+    pub body_handles: Vec<RigidBodyHandle>,
+    /// Where each link (indexed like the description's links) sits.
+    pub links: Vec<LinkPlacement>,
+}
+
+/// A link's place in the built world: its body and its frame in that body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkPlacement {
+    /// Index into [`World::body_handles`].
+    pub body: usize,
+    /// Link frame in the body frame.
+    pub in_body: Isometry3<f64>,
+    /// Whether the body is fixed (the link never moves).
+    pub fixed: bool,
+    /// The actuator driving the link (a tip), if any: its spheres are worn
+    /// by that actuator's `radius_scale`.
+    pub actuator: Option<usize>,
+}
+
+/// Pose of a geometry element in its link frame as built: the URDF pose,
+/// except groove flanks (`groove_left`, `groove_right` boxes), which are
+/// rebuilt at the scene's contact angle when it has one. Collisions and
+/// visuals go through here, so the viewer shows the flanks the solver uses.
+pub fn geometry_pose(setup: &EngineSetup, name: &str, g: &Geometry) -> Isometry3<f64> {
+    let side = match name {
+        "groove_left" => -1.0,
+        "groove_right" => 1.0,
+        _ => return g.pose,
+    };
+    match (setup.contact_angle, &g.shape) {
+        (Some(gamma), Shape::Cuboid(h)) => flank_pose(gamma, side, h.x, h.z),
+        _ => g.pose,
+    }
 }
 
 fn to_pose(iso: &Isometry3<f64>) -> Pose {
@@ -290,32 +324,14 @@ fn mesh_shape(
         file: file.to_string(),
         problem,
     };
-    let mut reader =
-        std::fs::File::open(path).map_err(|e| err(format!("mesh {}: {e}", path.display())))?;
-    let mesh = stl_io::read_stl(&mut reader).map_err(|e| {
-        err(format!(
-            "mesh {}: not a readable STL file: {e}",
-            path.display()
-        ))
-    })?;
+    let mesh = read_stl(path, scale).map_err(err)?;
     let vertices: Vec<Vector> = mesh
         .vertices
         .iter()
-        .map(|v| {
-            Vector::new(
-                v.0[0] as f64 * scale.x,
-                v.0[1] as f64 * scale.y,
-                v.0[2] as f64 * scale.z,
-            )
-        })
+        .map(|v| Vector::new(v[0], v[1], v[2]))
         .collect();
     let shape = if fixed {
-        let indices = mesh
-            .faces
-            .iter()
-            .map(|f| f.vertices.map(|i| i as u32))
-            .collect();
-        SharedShape::trimesh(vertices, indices).ok()
+        SharedShape::trimesh(vertices, mesh.triangles).ok()
     } else {
         SharedShape::convex_hull(&vertices)
     };
@@ -354,17 +370,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
                 let scale = actuator_of[l].map_or(1.0, |a| setup.actuators[a].radius_scale);
                 let (shape, fix) = shape_of(&g.shape, scale, plan.fixed, &file)?;
                 let name = g.name.clone().unwrap_or_else(|| link.name.clone());
-                let mut local = plan.pose.inverse() * poses[l] * g.pose;
-                if let (Some(gamma), Shape::Cuboid(h)) = (setup.contact_angle, &g.shape) {
-                    let side = match name.as_str() {
-                        "groove_left" => Some(-1.0),
-                        "groove_right" => Some(1.0),
-                        _ => None,
-                    };
-                    if let Some(side) = side {
-                        local = plan.pose.inverse() * poses[l] * flank_pose(gamma, side, h.x, h.z);
-                    }
-                }
+                let local = plan.pose.inverse() * poses[l] * geometry_pose(setup, &name, g);
                 pieces.push(Piece {
                     body: b,
                     name,
@@ -393,6 +399,19 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             let joint = d.joint(&a.joint).expect("checked in plan_bodies");
             let plan = &plans[body_of[joint.child]];
             (plan.pose.inverse() * poses[joint.child]).rotation * joint.axis.into_inner()
+        })
+        .collect();
+    // Link frames in their body frames, taken before the free body is placed
+    // (placing moves the body, not the links within it).
+    let links: Vec<LinkPlacement> = (0..d.links.len())
+        .map(|l| {
+            let plan = &plans[body_of[l]];
+            LinkPlacement {
+                body: body_of[l],
+                in_body: plan.pose.inverse() * poses[l],
+                fixed: plan.fixed,
+                actuator: actuator_of[l],
+            }
         })
         .collect();
     place_moving_body(setup, &mut plans, moving_plan, &pieces);
@@ -465,6 +484,8 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     }
     let placed = to_pose(&plans[moving_plan].pose);
     Ok(World {
+        body_handles: handles.clone(),
+        links,
         bodies,
         colliders,
         joints,

@@ -26,10 +26,15 @@ pub struct ContactSample {
     pub point: [f64; 3],
     /// Normal force on the tip's body, N.
     pub normal_force: f64,
+    /// Direction of that normal force, world frame (unit; zero when not touching).
+    pub normal: [f64; 3],
     /// Friction force on the tip's body, world frame, N.
     pub friction: [f64; 3],
     /// Sliding velocity of the tip surface over the other body, m/s.
     pub sliding: [f64; 3],
+    /// Velocity the actuator gives the tip surface relative to its body in
+    /// this step (world frame), m/s.
+    pub tip_velocity: [f64; 3],
     /// Whether the contact sticks after this step.
     pub stick: bool,
     /// Whether the tip touches anything.
@@ -80,6 +85,7 @@ impl ContactTracker {
         (0..world.driven.len())
             .map(|i| {
                 let mut s = measure(world, narrow, i, tip_velocity[i], params);
+                s.tip_velocity = tip_velocity[i].into();
                 let v = Vector::from(s.sliding);
                 let speed = v.length();
                 let reversed = v.dot(self.last_sliding[i]) < 0.0;
@@ -159,6 +165,7 @@ fn measure(
     let rel = v_tip - v_other;
     let sliding = rel - n * n.dot(rel);
     out.point = point.into();
+    out.normal = n.into();
     out.normal_force = normal_impulse / dt;
     // The stored friction impulse is that of one solver substep.
     out.friction = (friction_impulse * params.num_solver_iterations as f64 / dt).into();

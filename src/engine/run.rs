@@ -1,9 +1,10 @@
 //! Integration settings and the step loop of the 3-D engine.
 
-use super::build::{build_world, BuildError, World};
+use super::build::{build_world, BuildError, LinkPlacement, World};
 use super::contacts::{ContactSample, ContactTracker};
 use super::hooks::{TipContact, TipHooks};
 use super::EngineSetup;
+use nalgebra::Isometry3;
 use rapier3d_f64::dynamics::{
     CCDSolver, FrictionModel, IntegrationParameters, IslandManager, MultibodyJointSet, SoftBodySet,
     SpringCoefficients,
@@ -25,13 +26,27 @@ pub struct StepRecord {
     pub attitude: [f64; 3],
 }
 
+/// The contacts and every body's pose at one logged step.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Driven step index (0 = the settled state at t = 0; time `step · dt`).
+    pub step: usize,
+    /// One sample per driven collider (order of [`EngineRun::contact_names`]).
+    pub contacts: Vec<ContactSample>,
+    /// Pose of every body (order of [`EngineRun::links`]' `body` indices), world frame.
+    pub bodies: Vec<Isometry3<f64>>,
+}
+
 /// A finished engine run.
 #[derive(Clone, Debug)]
 pub struct EngineRun {
     /// Body state after every driven step (`records[0]` is the state at t = 0).
     pub records: Vec<StepRecord>,
-    /// Contact samples every `contact_every` steps (aligned with `records`).
-    pub contacts: Vec<(usize, Vec<ContactSample>)>,
+    /// Contact samples and body poses at step 0 and every `contact_every`
+    /// steps after it (`frames[i].step` indexes `records`).
+    pub frames: Vec<Frame>,
+    /// Where each URDF link sits in the bodies of [`Frame::bodies`].
+    pub links: Vec<LinkPlacement>,
     /// Names of the driven colliders, in contact-sample order.
     pub contact_names: Vec<String>,
     /// Actuator index of each driven collider.
@@ -140,7 +155,7 @@ pub fn run_engine(
     let steps = (setup.duration / dt).round() as usize;
     let mut records = Vec::with_capacity(steps + 1);
     records.push(record(&world, 0.0));
-    let mut contacts = Vec::new();
+    let mut frames = vec![frame(&world, 0, &last)];
     let mut stick_mask = Vec::with_capacity(steps);
     let mut touched = vec![false; world.driven.len()];
     let report = (steps / 100).max(1);
@@ -161,7 +176,7 @@ pub fn run_engine(
         stick_mask.push(mask);
         records.push(record(&world, t_end));
         if (k + 1) % contact_every == 0 {
-            contacts.push((k + 1, samples.clone()));
+            frames.push(frame(&world, k + 1, &samples));
         }
         last = samples;
         if k % report == 0 {
@@ -170,7 +185,8 @@ pub fn run_engine(
     }
     Ok(EngineRun {
         records,
-        contacts,
+        frames,
+        links: world.links.clone(),
         contact_names: world.driven.iter().map(|d| d.name.clone()).collect(),
         contact_actuators: world.driven.iter().map(|d| d.actuator).collect(),
         contact_touched: touched,
@@ -228,6 +244,18 @@ fn tip_contacts(
             }
         })
         .collect()
+}
+
+fn frame(world: &World, step: usize, samples: &[ContactSample]) -> Frame {
+    Frame {
+        step,
+        contacts: samples.to_vec(),
+        bodies: world
+            .body_handles
+            .iter()
+            .map(|&h| Isometry3::from(*world.bodies[h].position()))
+            .collect(),
+    }
 }
 
 fn record(world: &World, t: f64) -> StepRecord {

@@ -1,7 +1,7 @@
 //! The 3-D job: scene → URDF model + actuators → Rapier run → the same
 //! summary as the reduced-order job, side by side with it.
 
-use super::{drive_waveform, run_rom, JobError};
+use super::{drive_waveform, run_rom, JobError, RomReport};
 use crate::analysis::series::{ObservedSettling, Series};
 use crate::analysis::{settling_estimate, CycleMetrics};
 use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
@@ -156,8 +156,16 @@ pub struct EngineSummary {
 
 /// A finished 3-D job.
 pub struct EngineReport {
+    /// What was run.
+    pub setup: EngineSetup,
     /// The run.
     pub run: EngineRun,
+    /// The reduced-order job of the same scene (`None` if it failed; the
+    /// reason is in `summary.rom_error`).
+    pub rom: Option<RomReport>,
+    /// The reduced-order model's velocity from rest at each frame's time
+    /// (aligned with `run.frames`), m/s.
+    pub rom_velocity: Option<Vec<f64>>,
     /// Steady-cycle figures.
     pub metrics: CycleMetrics,
     /// Settling from rest.
@@ -177,7 +185,14 @@ pub fn run_3d(
     let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
     let run = run_engine(&setup, log_every, progress)?;
     let wall_time = started.elapsed().as_secs_f64();
-    let rom = run_rom(scene, path, |_| {}).map(|r| Summary::new(&r, &scene.display_name(path), ""));
+    let rom_report = run_rom(scene, path, |_| {});
+    let rom = rom_report
+        .as_ref()
+        .map(|r| Summary::new(r, &scene.display_name(path), ""));
+    let rom_velocity = match &rom_report {
+        Ok(r) => Some(rom_velocity_at_frames(r, &run)?),
+        Err(_) => None,
+    };
     let y: Vec<f64> = run.records.iter().map(|r| r.position[1]).collect();
     let v: Vec<f64> = run.records.iter().map(|r| r.velocity[1]).collect();
     let series = Series {
@@ -221,7 +236,7 @@ pub fn run_3d(
         effects: effects(&run, series.steps_per_cycle()),
         core,
         rom: rom_core,
-        rom_error: rom.err().map(|e| e.to_string()),
+        rom_error: rom.as_ref().err().map(|e| e.to_string()),
         relative_error,
         scene: scene.display_name(path),
         model: setup.description.file.display().to_string(),
@@ -230,11 +245,27 @@ pub fn run_3d(
         wall_time,
     };
     Ok(EngineReport {
+        setup,
         run,
+        rom: rom_report.ok(),
+        rom_velocity,
         metrics,
         settling,
         summary,
     })
+}
+
+/// The reduced-order model run from rest over the engine's driven time,
+/// sampled at the frames' times: the same start (at rest, t = 0 at the
+/// first drive sample) as the 3-D run, so the two can be overlaid.
+fn rom_velocity_at_frames(rom: &RomReport, run: &EngineRun) -> Result<Vec<f64>, JobError> {
+    let t_end = run.records.last().map_or(0.0, |r| r.t);
+    let tr = rom.device.simulate(0.0, t_end, 0.0, None)?;
+    Ok(run
+        .frames
+        .iter()
+        .map(|f| tr.state(run.records[f.step].t).v)
+        .collect())
 }
 
 fn contact_summaries(
@@ -245,10 +276,10 @@ fn contact_summaries(
 ) -> Vec<ContactSummary> {
     let steps = run.records.len() - 1;
     let in_last: Vec<&Vec<crate::engine::contacts::ContactSample>> = run
-        .contacts
+        .frames
         .iter()
-        .filter(|(k, _)| *k > steps - per_cycle)
-        .map(|(_, s)| s)
+        .filter(|f| f.step > steps - per_cycle)
+        .map(|f| &f.contacts)
         .collect();
     let count = in_last.len().max(1) as f64;
     let normal: Vec<f64> = (0..run.contact_names.len())

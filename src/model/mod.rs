@@ -2,11 +2,13 @@
 //! into a [`DeviceDescription`] (links with inertia and geometry, joints with
 //! axes and limits), the engine-neutral form the 3-D engine builds from.
 
+pub mod mesh;
 pub mod urdf;
 
 use nalgebra::{Isometry3, Matrix3, Unit, Vector3};
 use std::path::PathBuf;
 
+pub use mesh::{read_stl, TriangleMesh};
 pub use urdf::{load_urdf, parse_urdf, UrdfError};
 
 /// Mass properties of a link.

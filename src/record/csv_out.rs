@@ -29,49 +29,88 @@ fn csv_error(e: csv::Error) -> io::Error {
     io::Error::other(e)
 }
 
+/// A sampled reduced-order time series: column names and rows of numbers
+/// (the columns of the module docs). The CSV writer and the Rerun recorder
+/// both take their values from here.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TimeSeriesTable {
+    /// Column names.
+    pub header: Vec<String>,
+    /// One row per sample.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl TimeSeriesTable {
+    /// Sample `tr` as `spec` says.
+    pub fn sample(tr: &Trajectory, spec: TimeSeriesSpec) -> Self {
+        let n = tr.system.contacts.len();
+        let voltage = tr.tip_state(spec.start).is_some();
+        let mut header: Vec<String> = ["t", "y", "v", "a"].iter().map(|s| s.to_string()).collect();
+        for i in 1..=n {
+            for col in ["u", "sliding", "friction", "stick"] {
+                header.push(format!("c{i}_{col}"));
+            }
+        }
+        if voltage {
+            header.extend(["tip_y".to_string(), "tip_v".to_string()]);
+        }
+        let period = tr.system.period();
+        let count =
+            ((spec.end - spec.start) / period * spec.samples_per_cycle as f64).round() as usize;
+        let (t_shift, y_shift) = if spec.relative {
+            (spec.start, tr.state(spec.start).y)
+        } else {
+            (0.0, 0.0)
+        };
+        let rows = (0..=count)
+            .map(|k| {
+                let t = spec.start + (spec.end - spec.start) * k as f64 / count.max(1) as f64;
+                sample_row(tr, t, t_shift, y_shift)
+            })
+            .collect();
+        TimeSeriesTable { header, rows }
+    }
+
+    /// The values of column `name` (`None` if there is no such column).
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.header.iter().position(|h| h == name)?;
+        Some(self.rows.iter().map(|r| r[i]).collect())
+    }
+}
+
+fn sample_row(tr: &Trajectory, t: f64, t_shift: f64, y_shift: f64) -> Vec<f64> {
+    let s = tr.state(t);
+    let mut row = vec![t - t_shift, s.y - y_shift, s.v, s.a];
+    let forces = tr.friction_forces(t);
+    let tip = tr.tip_state(t);
+    for (i, state) in tr.contact_states(t).iter().enumerate() {
+        let u = match tip {
+            Some(tip) => -tip.v,
+            None => tr.system.contacts[i].tip.velocity(t),
+        };
+        row.extend([
+            u,
+            s.v - u,
+            forces[i],
+            if state.is_stick() { 1.0 } else { 0.0 },
+        ]);
+    }
+    if let Some(tip) = tip {
+        row.extend([tip.y, tip.v]);
+    }
+    row
+}
+
 /// Write the sampled time series of `tr`.
 pub fn write_timeseries(path: &Path, tr: &Trajectory, spec: TimeSeriesSpec) -> io::Result<()> {
+    write_table(path, &TimeSeriesTable::sample(tr, spec))
+}
+
+/// Write a sampled time series.
+pub fn write_table(path: &Path, table: &TimeSeriesTable) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
-    let n = tr.system.contacts.len();
-    let voltage = tr.tip_state(spec.start).is_some();
-    let mut header: Vec<String> = ["t", "y", "v", "a"].iter().map(|s| s.to_string()).collect();
-    for i in 1..=n {
-        for col in ["u", "sliding", "friction", "stick"] {
-            header.push(format!("c{i}_{col}"));
-        }
-    }
-    if voltage {
-        header.extend(["tip_y".to_string(), "tip_v".to_string()]);
-    }
-    w.write_record(&header).map_err(csv_error)?;
-    let period = tr.system.period();
-    let count = ((spec.end - spec.start) / period * spec.samples_per_cycle as f64).round() as usize;
-    let (t_shift, y_shift) = if spec.relative {
-        (spec.start, tr.state(spec.start).y)
-    } else {
-        (0.0, 0.0)
-    };
-    for k in 0..=count {
-        let t = spec.start + (spec.end - spec.start) * k as f64 / count.max(1) as f64;
-        let s = tr.state(t);
-        let mut row = vec![t - t_shift, s.y - y_shift, s.v, s.a];
-        let forces = tr.friction_forces(t);
-        let tip = tr.tip_state(t);
-        for (i, state) in tr.contact_states(t).iter().enumerate() {
-            let u = match tip {
-                Some(tip) => -tip.v,
-                None => tr.system.contacts[i].tip.velocity(t),
-            };
-            row.extend([
-                u,
-                s.v - u,
-                forces[i],
-                if state.is_stick() { 1.0 } else { 0.0 },
-            ]);
-        }
-        if let Some(tip) = tip {
-            row.extend([tip.y, tip.v]);
-        }
+    w.write_record(&table.header).map_err(csv_error)?;
+    for row in &table.rows {
         w.write_record(row.iter().map(|x| format!("{x:e}")))
             .map_err(csv_error)?;
     }
@@ -130,17 +169,22 @@ pub fn write_poincare(path: &Path, maps: &[PoincareMap]) -> io::Result<()> {
     w.flush()
 }
 
-/// Write the moving body's state every `every` steps: `t, x, y, z` (m,
-/// centre of mass), `vx, vy, vz` (m/s), `yaw, pitch, roll` (rad).
+/// Write the moving body's state at every logged frame: `t, x, y, z` (m,
+/// centre of mass), `vx, vy, vz` (m/s), `yaw, pitch, roll` (rad), and
+/// `rom_vy`, the reduced-order model's velocity at the same time (m/s; empty
+/// when the scene's ROM has no result).
 pub fn write_engine_body(
     path: &Path,
     run: &crate::engine::EngineRun,
-    every: usize,
+    rom_velocity: Option<&[f64]>,
 ) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
-    w.write_record(["t", "x", "y", "z", "vx", "vy", "vz", "yaw", "pitch", "roll"])
-        .map_err(csv_error)?;
-    for r in run.records.iter().step_by(every.max(1)) {
+    w.write_record([
+        "t", "x", "y", "z", "vx", "vy", "vz", "yaw", "pitch", "roll", "rom_vy",
+    ])
+    .map_err(csv_error)?;
+    for (i, f) in run.frames.iter().enumerate() {
+        let r = &run.records[f.step];
         let row = [
             r.t,
             r.position[0],
@@ -153,7 +197,8 @@ pub fn write_engine_body(
             r.attitude[1],
             r.attitude[2],
         ];
-        w.write_record(row.iter().map(|x| format!("{x:e}")))
+        let rom = rom_velocity.map_or(String::new(), |v| format!("{:e}", v[i]));
+        w.write_record(row.iter().map(|x| format!("{x:e}")).chain([rom]))
             .map_err(csv_error)?;
     }
     w.flush()
@@ -161,17 +206,19 @@ pub fn write_engine_body(
 
 /// Write the sampled contacts: `t, contact, name, normal` (N), `fx, fy, fz`
 /// (friction on the tip's body, N), `slide_x, slide_y, slide_z` (m/s),
-/// `stick` (1/0), `x, y, z` (contact point, m).
+/// `stick` (1/0), `x, y, z` (contact point, m), `tip_vx, tip_vy, tip_vz`
+/// (the actuator's tip velocity relative to its body, m/s).
 pub fn write_engine_contacts(path: &Path, run: &crate::engine::EngineRun) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
     let header = [
         "t", "contact", "name", "normal", "fx", "fy", "fz", "slide_x", "slide_y", "slide_z",
-        "stick", "x", "y", "z",
+        "stick", "x", "y", "z", "tip_vx", "tip_vy", "tip_vz",
     ];
     w.write_record(header).map_err(csv_error)?;
-    for (k, samples) in &run.contacts {
-        let t = run.records[*k].t;
-        for (i, s) in samples
+    for f in &run.frames {
+        let t = run.records[f.step].t;
+        for (i, s) in f
+            .contacts
             .iter()
             .enumerate()
             .filter(|(i, _)| run.contact_touched[*i])
@@ -189,7 +236,12 @@ pub fn write_engine_contacts(path: &Path, run: &crate::engine::EngineRun) -> io:
                     .map(|x| format!("{x:e}")),
             );
             row.push(if s.stick { "1".into() } else { "0".into() });
-            row.extend(s.point.iter().map(|x| format!("{x:e}")));
+            row.extend(
+                s.point
+                    .iter()
+                    .chain(&s.tip_velocity)
+                    .map(|x| format!("{x:e}")),
+            );
             w.write_record(&row).map_err(csv_error)?;
         }
     }
