@@ -33,6 +33,13 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     assert!(ratio < 0.05, "dual/single oscillation {ratio}");
     // Single mode: the p2p velocity itself agrees with model B (3 %).
     assert!(single.summary.relative_error["p2p_velocity"].abs() < 0.03);
+    // Dual mode: model B's oscillation is rounding (< 1e-9 of the peak tip
+    // speed), so no relative error is reported against it.
+    let rom = dual.summary.rom.as_ref().unwrap();
+    let drive = drive_waveform(&scene("stage.toml", &[])).unwrap();
+    assert!(rom.p2p_velocity < 1e-9 * drive.peak_velocity());
+    assert!(!dual.summary.relative_error.contains_key("p2p_velocity"));
+    assert!(!dual.summary.relative_error.contains_key("p2p_position"));
 }
 
 #[test]
@@ -145,7 +152,7 @@ fn pitch_load_transfer_follows_the_moment_balance() {
             .map(|(s, _)| s.point[2])
             .sum::<f64>()
             / 4.0;
-        h_sum += run.records[*k].position[2] - contact_z;
+        h_sum += run.records[k].position[2] - contact_z;
     }
     let slope = (n * sxy - sx * sy) / (n * sxx - sx * sx);
     let h = h_sum / n;

@@ -126,7 +126,7 @@ fn engine_recording_has_the_model_contacts_and_csv_values() {
         }
         entities.insert(format!("/states/{c}"), components(&["StateChange:state"]));
         for (path, column) in [
-            ("velocity/tip", "tip_vy"),
+            ("tip", "tip_vy"),
             ("force/normal", "normal"),
             ("force/friction", "fy"),
             ("stick", "stick"),
@@ -181,7 +181,7 @@ fn rom_recording_has_the_run_csv_values() {
     for i in 1..=2 {
         entities.insert(format!("/states/c{i}"), components(&["StateChange:state"]));
         for (path, column) in [
-            ("velocity/tip", "u"),
+            ("tip", "u"),
             ("force/friction", "friction"),
             ("stick", "stick"),
         ] {

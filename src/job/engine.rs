@@ -220,16 +220,9 @@ pub fn run_3d(
         stick_fraction: metrics.stick_fraction,
     };
     let rom_core = rom.as_ref().ok().map(|s| s.core.clone());
+    let drive = &setup.actuators[0].drive;
     let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
-        core.fields()
-            .into_iter()
-            .zip(rom_core.fields())
-            .filter_map(|((k, a), (_, b))| match (a, b) {
-                // A ROM value at rounding level (p2p at φ = 1/2) has no relative error.
-                (Some(a), Some(b)) if b.abs() > 1e-12 => Some((k.to_string(), (a - b) / b.abs())),
-                _ => None,
-            })
-            .collect()
+        relative_errors(&core, rom_core, drive.peak_velocity(), drive.amplitude())
     });
     let summary = EngineSummary {
         contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
@@ -253,6 +246,32 @@ pub fn run_3d(
         settling,
         summary,
     })
+}
+
+/// (3-D − ROM)/|ROM| per summary key, for keys where the ROM value is
+/// above rounding level: 1e-9 of the peak tip speed for velocities, of the
+/// tip amplitude for positions, 1e-12 for the dimensionless keys. (The
+/// stage's p2p velocity at φ = ½ is ~1e-12 m/s of rounding: no relative
+/// error is defined against it.)
+fn relative_errors(
+    core: &CoreSummary,
+    rom: &CoreSummary,
+    peak_tip_speed: f64,
+    amplitude: f64,
+) -> BTreeMap<String, f64> {
+    let floor = |key: &str| match key {
+        "mean_velocity" | "p2p_velocity" | "fixed_point" => 1e-9 * peak_tip_speed,
+        "p2p_position" => 1e-9 * amplitude,
+        _ => 1e-12,
+    };
+    core.fields()
+        .into_iter()
+        .zip(rom.fields())
+        .filter_map(|((k, a), (_, b))| match (a, b) {
+            (Some(a), Some(b)) if b.abs() > floor(k) => Some((k.to_string(), (a - b) / b.abs())),
+            _ => None,
+        })
+        .collect()
 }
 
 /// The reduced-order model run from rest over the engine's driven time,

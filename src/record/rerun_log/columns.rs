@@ -95,6 +95,14 @@ pub(super) fn stick_states(
     let labels = changes
         .iter()
         .map(|&i| if stick[i] { "stick" } else { "slip" });
+    let rgba = |c: [u8; 3]| u32::from_be_bytes([c[0], c[1], c[2], 255]);
+    rec.log_static(
+        path,
+        &rerun::StateConfiguration::new()
+            .with_values(["stick", "slip"])
+            .with_colors([rgba(colour::STICK), rgba(colour::SLIP)]),
+    )
+    .map_err(log_error)?;
     let columns = rerun::StateChange::update_fields()
         .with_state(labels)
         .columns_of_unit_batches()

@@ -11,7 +11,7 @@
 //! | `world/contacts/<contact>/friction` | Arrows3D | friction force on the tip's body, same scale, coloured like the point |
 //! | `plots/velocity/body` | Scalars | body centre-of-mass velocity along y, m/s (`engine_body.csv` `vy`) |
 //! | `plots/velocity/rom` | Scalars | the reduced-order model from rest, m/s (`rom_vy`) |
-//! | `plots/velocity/tip/<contact>` | Scalars | the tip's velocity along y relative to its body, m/s (`engine_contacts.csv` `tip_vy`) |
+//! | `plots/tip/<contact>` | Scalars | the tip's velocity along y relative to its body, m/s (`engine_contacts.csv` `tip_vy`) |
 //! | `plots/force/normal/<contact>` | Scalars | normal force, N (`normal`) |
 //! | `plots/force/friction/<contact>` | Scalars | friction force along y, N (`fy`) |
 //! | `plots/stick/<contact>` | Scalars | 1 sticking, 0 slipping (`stick`) |
@@ -201,7 +201,7 @@ fn log_contacts(
         let tint = colour::TIPS[i % colour::TIPS.len()];
         series(
             rec,
-            &format!("plots/velocity/tip/{part}"),
+            &format!("plots/tip/{part}"),
             &format!("tip {name}"),
             tint,
             &at,

@@ -1,18 +1,24 @@
 //! The default viewer layouts (blueprints) sent with every recording.
 //!
-//! 3-D run: the 3-D view of `world` on the left; velocity, contact forces and
-//! the stick/slip lanes stacked in the middle; the Poincaré plane over the
-//! summary on the right. Reduced-order run: the same without the 3-D view.
+//! 3-D run: the 3-D view of `world` on the left; body velocity (3-D and
+//! ROM), tip velocities, contact forces and the stick/slip lanes stacked in
+//! the middle; the Poincaré plane over the summary on the right; the time
+//! panel on `sim_time`, the blueprint and selection panels collapsed.
+//! Reduced-order run: the same without the 3-D view.
 
+use rerun::blueprint::components::PanelState;
 use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial2DView, Spatial3DView, StateTimelineView,
-    TextDocumentView, TimeSeriesView, Vertical,
+    Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView,
+    Spatial3DView, StateTimelineView, TextDocumentView, TimePanel, TimeSeriesView, Vertical,
 };
 
 fn plots() -> ContainerLike {
     Vertical::new([
-        TimeSeriesView::new("Velocity (m/s)")
+        TimeSeriesView::new("Body velocity (m/s)")
             .with_origin("/plots/velocity")
+            .into(),
+        TimeSeriesView::new("Tip velocity (m/s)")
+            .with_origin("/plots/tip")
             .into(),
         TimeSeriesView::new("Contact forces (N)")
             .with_origin("/plots/force")
@@ -36,21 +42,28 @@ fn results() -> ContainerLike {
     .into()
 }
 
+fn panels(b: Blueprint) -> Blueprint {
+    b.with_auto_views(false)
+        .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+        .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_timeline("sim_time"))
+}
+
 /// Layout of a 3-D run.
 pub fn engine_layout() -> Blueprint {
-    Blueprint::new(
+    panels(Blueprint::new(
         Horizontal::new([
             Spatial3DView::new("Device").with_origin("/world").into(),
             plots(),
             results(),
         ])
         .with_column_shares([0.4, 0.35, 0.25]),
-    )
-    .with_auto_views(false)
+    ))
 }
 
 /// Layout of a reduced-order run.
 pub fn rom_layout() -> Blueprint {
-    Blueprint::new(Horizontal::new([plots(), results()]).with_column_shares([0.6, 0.4]))
-        .with_auto_views(false)
+    panels(Blueprint::new(
+        Horizontal::new([plots(), results()]).with_column_shares([0.6, 0.4]),
+    ))
 }

@@ -18,7 +18,7 @@ fn mm_s(p: &(f64, f64)) -> [f32; 2] {
 
 /// Log the Poincaré plane (static, mm/s on both axes):
 /// `poincare/rom/offset_<k>` the sampled points of the ROM's k-th map,
-/// `poincare/3d` the 3-D iterates, `poincare/diagonal` the line X = P[X]
+/// `poincare/3d` the 3-D iterates, `poincare/diagonal` the line X = P\[X\]
 /// across all of them (its crossings with a map are fixed points).
 pub(super) fn log_poincare(
     rec: &RecordingStream,

@@ -3,13 +3,13 @@
 //! | entity | archetype | content |
 //! |---|---|---|
 //! | `plots/velocity/rom` | Scalars | body velocity from rest, m/s (`run.csv` `v`) |
-//! | `plots/velocity/tip/c<i>` | Scalars | contact i's no-sliding body velocity u, m/s (`c<i>_u`: a stage tip's velocity, −ẏ_p for the tripod) |
+//! | `plots/tip/c<i>` | Scalars | contact i's no-sliding body velocity u, m/s (`c<i>_u`: a stage tip's velocity, −ẏ_p for the tripod) |
 //! | `plots/force/friction/c<i>` | Scalars | friction force on the body, N (`c<i>_friction`) |
 //! | `plots/stick/c<i>` | Scalars | 1 sticking, 0 slipping (`c<i>_stick`) |
 //! | `plots/position/rom` | Scalars | body position, m (`y`) |
 //! | `states/c<i>` | StateChange | `stick` / `slip` lanes, at the exact switching times |
-//! | `poincare/rom/offset_<k>` | Points2D | (X, P[X]) of the k-th map (k = 0: the section at t = 0), mm/s |
-//! | `poincare/diagonal` | LineStrips2D | X = P[X] |
+//! | `poincare/rom/offset_<k>` | Points2D | (X, P\[X\]) of the k-th map (k = 0: the section at t = 0), mm/s |
+//! | `poincare/diagonal` | LineStrips2D | X = P\[X\] |
 //! | `summary` | TextDocument | the summary keys, bounds and sticking |
 //!
 //! Rows are the `run.csv` samples (`simulation.samples_per_cycle` per
@@ -56,7 +56,7 @@ pub fn log_rom_report(
         let c = |k: &str| col(&format!("c{i}_{k}"));
         series(
             rec,
-            &format!("plots/velocity/tip/c{i}"),
+            &format!("plots/tip/c{i}"),
             &format!("u contact {i}"),
             tint,
             &index,
