@@ -281,3 +281,178 @@ fn view_opens_a_recording_in_the_viewer_and_rejects_other_files() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no such recording"));
 }
+
+/// A free TCP port on localhost (bound and released; a race with other
+/// processes is possible but harmless here: the server would fail to start
+/// and the test would say so).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn connect_streams_the_recording_to_a_running_rerun_server() {
+    // A real Rerun server (the `rerun` CLI of the Python SDK) saving what it
+    // receives; piezostep streams to it with --connect and no file of its own.
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let saved = dir.path().join("received.rrd");
+    let mut server = std::process::Command::new("rerun")
+        .args([
+            "--port",
+            &port.to_string(),
+            "--save",
+            saved.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the rerun CLI (pip install -r tests/requirements.txt) starts");
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            started.elapsed().as_secs() < 30,
+            "rerun server did not listen on {port}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let out = dir.path().join("tripod");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let o = piezostep(&[
+        "run",
+        scene_path("tripod.toml").to_str().unwrap(),
+        "--set",
+        "engine.cycles=2",
+        "--no-rrd",
+        "--connect",
+        &url,
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    // SIGINT lets the server finish its file.
+    unsafe { libc::kill(server.id() as i32, libc::SIGINT) };
+    let _ = server.wait();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!out.join("tripod.rrd").exists());
+    let body = out.join("engine_body.csv");
+    let entities = json!({
+        "/world/links/body": ["Transform3D:translation"],
+        "/plots/velocity/body": ["Scalars:scalars"],
+    });
+    let checks = json!([
+        series("/plots/velocity/body".into(), &body, "vy", None),
+        series("/plots/velocity/rom".into(), &body, "rom_vy", None),
+    ]);
+    check(
+        &json!({ "rrd": saved, "entities": entities, "series": checks, "min_rows": 201 }),
+        dir.path(),
+    );
+}
+
+#[test]
+fn connect_to_nothing_fails_before_the_run_with_a_clear_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
+    let o = piezostep(&[
+        "run",
+        scene_path("tripod.toml").to_str().unwrap(),
+        "--no-rrd",
+        "--connect",
+        &url,
+        "--quiet",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&url) && err.contains("nothing answered"),
+        "{err}"
+    );
+    assert!(
+        !dir.path().join("engine_body.csv").exists(),
+        "fails before running"
+    );
+}
+
+#[test]
+fn spawn_starts_the_viewer_on_path_and_streams_to_it() {
+    // `--spawn` runs `rerun` from PATH. Here PATH's `rerun` is a wrapper
+    // around the real one that adds `--save` (no window on a CI machine):
+    // the process piezostep starts is the real viewer executable, and what
+    // it receives is checked like a file recording.
+    let dir = tempfile::tempdir().unwrap();
+    let real = std::process::Command::new("sh")
+        .args(["-c", "command -v rerun"])
+        .output()
+        .unwrap();
+    let real = String::from_utf8_lossy(&real.stdout).trim().to_string();
+    assert!(
+        !real.is_empty(),
+        "the rerun CLI is missing: pip install -r tests/requirements.txt"
+    );
+    let bin = dir.path().join("bin");
+    std::fs::create_dir(&bin).unwrap();
+    let saved = dir.path().join("spawned.rrd");
+    let pid_file = dir.path().join("viewer.pid");
+    let wrapper = bin.join("rerun");
+    std::fs::write(
+        &wrapper,
+        format!(
+            // (Its output goes to /dev/null: the SDK lets a spawned viewer
+            // inherit stdout/stderr, which would keep this test's pipes open.)
+            "#!/bin/sh\ncase \"$1\" in --version) exec {real} \"$@\";; esac\necho $$ > {pid}\nexec {real} \"$@\" --save {saved} >/dev/null 2>&1\n",
+            pid = pid_file.display(),
+            saved = saved.display()
+        ),
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let out = dir.path().join("tripod");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"))
+        .args([
+            "run",
+            scene_path("tripod.toml").to_str().unwrap(),
+            "--set",
+            "engine.cycles=2",
+            "--no-rrd",
+            "--spawn",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    // Stop the viewer (SIGINT: it finishes its file), whatever happened.
+    if let Ok(pid) = std::fs::read_to_string(&pid_file) {
+        let pid: i32 = pid.trim().parse().unwrap();
+        unsafe { libc::kill(pid, libc::SIGINT) };
+        let started = std::time::Instant::now();
+        while unsafe { libc::kill(pid, 0) } == 0 && started.elapsed().as_secs() < 20 {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+    }
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(pid_file.exists(), "--spawn did not start `rerun` from PATH");
+    let body = out.join("engine_body.csv");
+    check(
+        &json!({
+            "rrd": saved,
+            "entities": { "/plots/velocity/body": ["Scalars:scalars"] },
+            "series": [series("/plots/velocity/body".into(), &body, "vy", None)],
+            "min_rows": 201,
+        }),
+        dir.path(),
+    );
+}

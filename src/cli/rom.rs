@@ -12,6 +12,12 @@ use crate::scene::{load_scene, DeviceKind};
 pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> {
     let scene = load_scene(&args.scene, &args.sets)?;
     let name = scene.display_name(&args.scene);
+    let dir = output_dir(args, &name)?;
+    let rec = rerun_log::open(
+        &record.destination(&dir, &name),
+        &name,
+        layout::rom_layout(),
+    )?;
     let steps = 1 + scene.analysis.poincare_shifts + 2 * scene.sensitivity_keys().len();
     let bar = progress_bar(args, steps as u64);
     let report = run_rom(&scene, &args.scene, |stage| {
@@ -24,7 +30,6 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
         DeviceKind::Stage => "B",
     };
     let summary = Summary::new(&report, &name, model);
-    let dir = output_dir(args, &name)?;
     let s = &report.steady;
     let samples = scene.simulation.samples_per_cycle;
     let run_end = s.cycle_start + s.period;
@@ -52,8 +57,7 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
     write_poincare(&dir.join("poincare.csv"), &report.maps)?;
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
     std::fs::write(dir.join("summary.json"), &json)?;
-    let dest = record.destination(&dir, &name);
-    if let Some(rec) = rerun_log::open(&dest, &name, layout::rom_layout())? {
+    if let Some(rec) = rec {
         rerun_log::log_rom_report(&rec, &report, &table, &summary)?;
         rerun_log::close(rec)?;
     }

@@ -18,13 +18,20 @@ pub(super) fn run(
     sets.extend(log_every.map(|n| format!("engine.log_every={n}")));
     let scene = load_scene(&args.scene, &sets)?;
     let name = scene.display_name(&args.scene);
+    let dir = output_dir(args, &name)?;
+    // Open the recording first: a viewer that cannot be reached fails the
+    // command before the run, not after it.
+    let rec = rerun_log::open(
+        &record.destination(&dir, &name),
+        &name,
+        layout::engine_layout(),
+    )?;
     let bar = progress_bar(args, 1000);
     bar.set_message("3-D engine");
     let report = run_3d(&scene, &args.scene, |f| {
         bar.set_position((f * 1000.0) as u64)
     })?;
     bar.finish_and_clear();
-    let dir = output_dir(args, &name)?;
     write_engine_body(
         &dir.join("engine_body.csv"),
         &report.run,
@@ -33,8 +40,7 @@ pub(super) fn run(
     write_engine_contacts(&dir.join("engine_contacts.csv"), &report.run)?;
     let json = serde_json::to_string_pretty(&report.summary).expect("summary serializes");
     std::fs::write(dir.join("engine_summary.json"), &json)?;
-    let dest = record.destination(&dir, &name);
-    if let Some(rec) = rerun_log::open(&dest, &name, layout::engine_layout())? {
+    if let Some(rec) = rec {
         rerun_log::log_engine_report(&rec, &report)?;
         rerun_log::close(rec)?;
     }

@@ -72,6 +72,17 @@ pub enum RecordError {
     /// `--spawn` could not start a viewer.
     #[error("--spawn: cannot start the Rerun viewer: {0} (install it with: pip install rerun-sdk=={RERUN_VERSION})")]
     Spawn(String),
+    /// No viewer or server accepts the connection.
+    #[error("cannot stream the recording to {url}: {message}; start a viewer first (rerun, from pip install rerun-sdk=={RERUN_VERSION}) or use --spawn")]
+    Connect {
+        /// The URL.
+        url: String,
+        /// What happened.
+        message: String,
+    },
+    /// A viewer did not take the recording in time.
+    #[error("the recording did not reach the viewer within {secs} s ({0}); is a viewer listening at the --connect URL? (any .rrd file is complete)", secs = DELIVERY_TIMEOUT.as_secs())]
+    Delivery(String),
     /// The SDK refused some data (a bug in the recorder).
     #[error("recording: {0}")]
     Log(String),
@@ -138,18 +149,53 @@ pub fn open(
         .map_err(log_error)
 }
 
+/// A gRPC sink to `url`, once something answers there. The SDK's sink
+/// queues (and then blocks the logging calls) while it waits for a
+/// connection, so a URL where nothing listens must fail here, within
+/// [`CONNECT_TIMEOUT`], rather than stall the run.
 fn grpc_sink(url: &str) -> Result<GrpcSink, RecordError> {
+    use rerun::sink::GrpcSinkConnectionState as State;
     let uri: rerun::external::re_uri::ProxyUri = url.parse().map_err(|e| RecordError::Url {
         url: url.to_string(),
         message: format!("{e}"),
     })?;
-    Ok(GrpcSink::new(uri))
+    let sink = GrpcSink::new(uri);
+    let started = std::time::Instant::now();
+    loop {
+        match sink.status() {
+            State::Connected => return Ok(sink),
+            State::Disconnected(reason) => {
+                return Err(RecordError::Connect {
+                    url: url.to_string(),
+                    message: format!("{reason:?}"),
+                })
+            }
+            State::Connecting { .. } if started.elapsed() > CONNECT_TIMEOUT => {
+                return Err(RecordError::Connect {
+                    url: url.to_string(),
+                    message: format!("nothing answered within {} s", CONNECT_TIMEOUT.as_secs()),
+                })
+            }
+            State::Connecting { .. } => std::thread::sleep(std::time::Duration::from_millis(20)),
+        }
+    }
 }
 
+/// How long [`open`] waits for a viewer or server to accept the connection.
+pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// How long [`close`] waits for a viewer to take the recording.
+pub const DELIVERY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
+
 /// Flush everything to the destinations and close the recording (a `.rrd`
-/// file is complete when this returns).
+/// file is complete when this returns). A viewer that does not take the data
+/// within [`DELIVERY_TIMEOUT`] (none listening at `--connect`, say) is an
+/// error, not a hang.
 pub fn close(rec: RecordingStream) -> Result<(), RecordError> {
-    rec.flush_blocking().map_err(log_error)?;
-    drop(rec);
-    Ok(())
+    let flushed = rec.flush_with_timeout(DELIVERY_TIMEOUT);
+    if flushed.is_err() {
+        // Drop the live sinks so dropping the stream does not wait again.
+        rec.disconnect();
+    }
+    flushed.map_err(|e| RecordError::Delivery(e.to_string()))
 }
