@@ -54,21 +54,30 @@ fn series(entity: String, csv: &Path, column: &str, name: Option<&str>) -> Value
     })
 }
 
+/// `piezostep run scenes/tripod.toml --quiet --out OUT` with `extra`
+/// options and `cycles` driven cycles, as a command (callers may add env).
+fn tripod_run(out: &Path, cycles: usize, extra: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"));
+    c.args([
+        "run",
+        scene_path("tripod.toml").to_str().unwrap(),
+        "--quiet",
+    ])
+    .args(["--set", &format!("engine.cycles={cycles}")])
+    .args(["--out", out.to_str().unwrap()])
+    .args(extra);
+    c
+}
+
+fn output(mut c: std::process::Command) -> std::process::Output {
+    c.output().expect("binary runs")
+}
+
 #[test]
 fn engine_recording_has_the_model_contacts_and_csv_values() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("tripod");
-    let o = piezostep(&[
-        "run",
-        scene_path("tripod.toml").to_str().unwrap(),
-        "--set",
-        "engine.cycles=4",
-        "--log-every",
-        "25",
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = output(tripod_run(&out, 4, &["--log-every", "25"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rrd = out.join("tripod.rrd");
     assert!(rrd.is_file(), "run writes DIR/<scene>.rrd by default");
@@ -212,34 +221,18 @@ fn rom_recording_has_the_run_csv_values() {
 fn no_rrd_writes_no_recording_and_bad_connect_url_is_an_input_error() {
     let dir = tempfile::tempdir().unwrap();
     let scene = scene_path("tripod.toml");
-    let o = piezostep(&[
-        "run",
-        scene.to_str().unwrap(),
-        "--set",
-        "engine.cycles=2",
-        "--no-rrd",
-        "--quiet",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
+    let o = output(tripod_run(dir.path(), 2, &["--no-rrd"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(dir.path().join("engine_body.csv").is_file());
     assert!(
         !dir.path().join("tripod.rrd").exists(),
         "--no-rrd must not write a recording"
     );
-    let o = piezostep(&[
-        "run",
-        scene.to_str().unwrap(),
-        "--set",
-        "engine.cycles=2",
-        "--no-rrd",
-        "--connect",
-        "http://nowhere",
-        "--quiet",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
+    let o = output(tripod_run(
+        dir.path(),
+        2,
+        &["--no-rrd", "--connect", "http://nowhere"],
+    ));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -321,18 +314,7 @@ fn connect_streams_the_recording_to_a_running_rerun_server() {
     }
     let out = dir.path().join("tripod");
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let o = piezostep(&[
-        "run",
-        scene_path("tripod.toml").to_str().unwrap(),
-        "--set",
-        "engine.cycles=2",
-        "--no-rrd",
-        "--connect",
-        &url,
-        "--quiet",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = output(tripod_run(&out, 2, &["--no-rrd", "--connect", &url]));
     // SIGINT lets the server finish its file.
     unsafe { libc::kill(server.id() as i32, libc::SIGINT) };
     let _ = server.wait();
@@ -357,16 +339,7 @@ fn connect_streams_the_recording_to_a_running_rerun_server() {
 fn connect_to_nothing_fails_before_the_run_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let url = format!("rerun+http://127.0.0.1:{}/proxy", free_port());
-    let o = piezostep(&[
-        "run",
-        scene_path("tripod.toml").to_str().unwrap(),
-        "--no-rrd",
-        "--connect",
-        &url,
-        "--quiet",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
+    let o = output(tripod_run(dir.path(), 20, &["--no-rrd", "--connect", &url]));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
@@ -419,21 +392,9 @@ fn spawn_starts_the_viewer_on_path_and_streams_to_it() {
         std::env::var("PATH").unwrap_or_default()
     );
     let out = dir.path().join("tripod");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"))
-        .args([
-            "run",
-            scene_path("tripod.toml").to_str().unwrap(),
-            "--set",
-            "engine.cycles=2",
-            "--no-rrd",
-            "--spawn",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .env("PATH", path)
-        .output()
-        .unwrap();
+    let mut run = tripod_run(&out, 2, &["--no-rrd", "--spawn"]);
+    run.env("PATH", path);
+    let o = output(run);
     // Stop the viewer (SIGINT: it finishes its file), whatever happened.
     if let Ok(pid) = std::fs::read_to_string(&pid_file) {
         let pid: i32 = pid.trim().parse().unwrap();
