@@ -15,7 +15,8 @@
 //! - [`model`]: URDF → checked device description (urdf-rs);
 //! - [`engine`]: the Rapier world, contact hooks, stick/slip, step loop;
 //! - [`job`]: the reduced-order and 3-D jobs and their comparison;
-//! - [`record`]: CSV and JSON output.
+//! - [`record`]: CSV and JSON output, Rerun recordings;
+//! - [`study`]: parameter sweeps (parallel, resumable, sharded) and merging.
 
 pub mod analysis;
 pub mod cli;
@@ -26,4 +27,5 @@ pub mod poly;
 pub mod record;
 pub mod rom;
 pub mod scene;
+pub mod study;
 pub mod waveform;

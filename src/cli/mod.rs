@@ -6,6 +6,7 @@ mod inspect;
 mod poincare;
 mod rom;
 mod run;
+mod sweep;
 mod view;
 
 use crate::record::rerun_log::{Destination, RecordError};
@@ -102,6 +103,43 @@ pub enum Command {
         #[arg(long, value_name = "N")]
         log_every: Option<usize>,
     },
+    /// Sweep scene keys over a grid, in parallel, with ROM and/or 3-D
+    /// results per point in OUT/sweep.csv (resumable; shardable).
+    Sweep {
+        /// Scene file, e.g. scenes/stage.toml.
+        scene: PathBuf,
+        /// A varied key: KEY=start:stop:count, KEY=a,b,c or KEY=±5% (repeatable;
+        /// the grid is their product).
+        #[arg(long = "vary", value_name = "KEY=SPEC", required = true)]
+        varies: Vec<String>,
+        /// Override a scene value at every point (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// rom, 3d or both.
+        #[arg(long, default_value = "both")]
+        engine: String,
+        /// Run only the I-th of N slices of the grid (1 ≤ I ≤ N).
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+        /// Worker threads [default: one per core].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output directory [default: out/SCENE_NAME/sweep].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Join the output directories of sweep shards into one sweep.
+    Merge {
+        /// Shard output directories (each with sweep.json and sweep.csv).
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Output directory for the merged sweep.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Open a recording (.rrd) in the Rerun viewer (`rerun` on PATH, from
     /// pip install rerun-sdk==0.36.3).
     View {
@@ -157,6 +195,15 @@ impl From<RecordError> for Failure {
     }
 }
 
+impl From<crate::study::StudyError> for Failure {
+    fn from(e: crate::study::StudyError) -> Self {
+        Failure {
+            code: if e.is_input() { 2 } else { 1 },
+            message: e.to_string(),
+        }
+    }
+}
+
 impl From<std::io::Error> for Failure {
     fn from(e: std::io::Error) -> Self {
         Failure {
@@ -178,6 +225,26 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             log_every,
         } => run::run(&args, &record, log_every),
         Command::View { file } => view::run(&file),
+        Command::Sweep {
+            scene,
+            varies,
+            sets,
+            engine,
+            shard,
+            jobs,
+            out,
+            quiet,
+        } => sweep::run(sweep::Args {
+            scene,
+            varies,
+            sets,
+            engine,
+            shard,
+            jobs,
+            out,
+            quiet,
+        }),
+        Command::Merge { shards, out } => sweep::merge(&shards, &out),
     }
 }
 

@@ -7,7 +7,7 @@ use crate::rom::Device;
 use serde::Serialize;
 
 /// The nine summary keys every engine (ROM and 3-D) reports.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct CoreSummary {
     /// m/s.
     pub mean_velocity: f64,

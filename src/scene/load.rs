@@ -106,8 +106,42 @@ pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneEr
             .or_insert_with(|| Value::Table(Default::default()));
     }
     let table = node.as_table_mut().ok_or_else(|| not_a_table(path, key))?;
-    table.insert(parts[parts.len() - 1].to_string(), value);
+    let last = parts[parts.len() - 1];
+    match element_key(last) {
+        // `name[i]=v`: one element of an array the scene already has.
+        Some((name, i)) => {
+            let array = table
+                .get_mut(name)
+                .and_then(Value::as_array_mut)
+                .ok_or_else(|| not_an_array(path, key))?;
+            let len = array.len();
+            let slot = array.get_mut(i).ok_or_else(|| SceneError::Schema {
+                path: path.to_path_buf(),
+                key: key.to_string(),
+                message: format!("index {i} is outside the array (length {len})"),
+            })?;
+            *slot = value;
+        }
+        None => {
+            table.insert(last.to_string(), value);
+        }
+    }
     Ok(())
+}
+
+/// `name[i]` → (`name`, i).
+fn element_key(part: &str) -> Option<(&str, usize)> {
+    let (name, rest) = part.split_once('[')?;
+    let index = rest.strip_suffix(']')?.parse().ok()?;
+    Some((name, index))
+}
+
+fn not_an_array(path: &Path, key: &str) -> SceneError {
+    SceneError::Schema {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        message: "an element can be set only in an array the scene already has: set the whole array first (e.g. --set \"engine.friction_scale=[1.0, 1.0]\")".into(),
+    }
 }
 
 fn not_a_table(path: &Path, key: &str) -> SceneError {
@@ -115,6 +149,23 @@ fn not_a_table(path: &Path, key: &str) -> SceneError {
         path: path.to_path_buf(),
         key: key.to_string(),
         message: "a part of this key is a value, not a section".into(),
+    }
+}
+
+/// The node at a dotted key (with `name[i]` elements), if it is a number.
+fn numeric_node<'a>(tree: &'a mut Value, key: &str) -> Result<&'a mut Value, String> {
+    let mut node = tree;
+    for part in key.split('.') {
+        node = match element_key(part) {
+            Some((name, i)) => node.get_mut(name).and_then(|a| a.get_mut(i)),
+            None => node.get_mut(part),
+        }
+        .ok_or("no such key (or it is unset)")?;
+    }
+    if node.is_float() || node.is_integer() {
+        Ok(node)
+    } else {
+        Err("not a number".into())
     }
 }
 
@@ -146,16 +197,24 @@ impl Scene {
     /// As [`Scene::with_scaled`], or why `key` cannot be scaled.
     pub fn try_scaled(&self, key: &str, factor: f64) -> Result<Scene, String> {
         let mut tree = Value::try_from(self).expect("a scene always serializes");
-        let mut node = &mut tree;
-        for part in key.split('.') {
-            node = node.get_mut(part).ok_or("no such key (or it is unset)")?;
-        }
+        let node = numeric_node(&mut tree, key)?;
         let value = node
             .as_float()
-            .or_else(|| node.as_integer().map(|i| i as f64));
-        let value = value.ok_or("only numeric keys can be perturbed")?;
+            .or_else(|| node.as_integer().map(|i| i as f64))
+            .expect("numeric_node checked");
         *node = Value::Float(value * factor);
         serde_path_to_error::deserialize(tree).map_err(|e| e.to_string())
+    }
+
+    /// The numeric value at a dotted key (`drive.frequency`,
+    /// `engine.friction_scale[1]`), or why there is none.
+    pub fn numeric_value(&self, key: &str) -> Result<f64, String> {
+        let mut tree = Value::try_from(self).expect("a scene always serializes");
+        let node = numeric_node(&mut tree, key)?;
+        Ok(node
+            .as_float()
+            .or_else(|| node.as_integer().map(|i| i as f64))
+            .expect("numeric_node checked"))
     }
 
     /// Name for output files: `name`, else the file stem.

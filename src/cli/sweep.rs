@@ -1,0 +1,85 @@
+//! `piezostep sweep` and `piezostep merge`.
+
+use super::Failure;
+use crate::scene::load_scene;
+use crate::study::{merge_sweeps, run_sweep, EngineChoice, Shard, SweepOptions};
+use std::path::{Path, PathBuf};
+
+/// The parsed `sweep` arguments.
+pub(super) struct Args {
+    pub scene: PathBuf,
+    pub varies: Vec<String>,
+    pub sets: Vec<String>,
+    pub engine: String,
+    pub shard: Option<String>,
+    pub jobs: Option<usize>,
+    pub out: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+pub(super) fn run(a: Args) -> Result<(), Failure> {
+    let name = load_scene(&a.scene, &a.sets)?.display_name(&a.scene);
+    let opts = SweepOptions {
+        engine: EngineChoice::parse(&a.engine)?,
+        shard: a.shard.as_deref().map_or(Ok(Shard::ALL), Shard::parse)?,
+        out: a
+            .out
+            .unwrap_or_else(|| PathBuf::from("out").join(&name).join("sweep")),
+        threads: a.jobs.filter(|&n| n > 0),
+        scene: a.scene,
+        sets: a.sets,
+        varies: a.varies,
+    };
+    let bar = if a.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} sweep [{bar:30}] {pos}/{len} points {elapsed} (eta {eta})",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        bar
+    };
+    let outcome = run_sweep(&opts, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    let axes: Vec<String> = outcome
+        .grid
+        .axes
+        .iter()
+        .map(|a| format!("{} ({} values)", a.key, a.values.len()))
+        .collect();
+    println!(
+        "piezostep sweep — scene '{name}', {} points over {}",
+        outcome.grid.len(),
+        axes.join(" × ")
+    );
+    if opts.shard != Shard::ALL {
+        println!(
+            "  shard {}/{}: {} points",
+            opts.shard.index, opts.shard.count, outcome.shard_points
+        );
+    }
+    println!(
+        "  computed {}, resumed {}, failed {} (see the error column)",
+        outcome.computed, outcome.resumed, outcome.failed
+    );
+    println!("  results in {}", outcome.csv.display());
+    Ok(())
+}
+
+pub(super) fn merge(shards: &[PathBuf], out: &Path) -> Result<(), Failure> {
+    let m = merge_sweeps(shards, out)?;
+    println!(
+        "piezostep merge — {} shards, {} points in {}",
+        shards.len(),
+        m.points,
+        m.csv.display()
+    );
+    Ok(())
+}
