@@ -70,6 +70,9 @@ pub(super) fn run(a: Args) -> Result<(), Failure> {
         outcome.computed, outcome.resumed, outcome.failed
     );
     println!("  results in {}", outcome.csv.display());
+    for p in &outcome.plots {
+        println!("  plot {}", p.display());
+    }
     Ok(())
 }
 
@@ -81,5 +84,8 @@ pub(super) fn merge(shards: &[PathBuf], out: &Path) -> Result<(), Failure> {
         m.points,
         m.csv.display()
     );
+    for p in &m.plots {
+        println!("  plot {}", p.display());
+    }
     Ok(())
 }

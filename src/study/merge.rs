@@ -1,6 +1,6 @@
 //! Joining the outputs of `sweep --shard I/N` runs into one sweep.
 
-use super::sweep::{finished_rows, header, write_rows, SweepManifest};
+use super::sweep::{finished_rows, header, write_plots, write_rows, SweepManifest};
 use super::{io_error, StudyError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -12,6 +12,8 @@ pub struct MergeOutcome {
     pub points: usize,
     /// The merged CSV.
     pub csv: PathBuf,
+    /// Its plots.
+    pub plots: Vec<PathBuf>,
 }
 
 fn output_error(path: &Path, message: impl Into<String>) -> StudyError {
@@ -97,6 +99,7 @@ pub fn merge_sweeps(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, Stud
     std::fs::write(&manifest_path, json).map_err(io_error(&manifest_path))?;
     Ok(MergeOutcome {
         points: grid.len(),
+        plots: write_plots(&csv, &reference, out)?,
         csv,
     })
 }

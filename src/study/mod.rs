@@ -4,14 +4,17 @@
 //!
 //! - [`grid`]: `--vary KEY=SPEC` axes and their cartesian product, shards;
 //! - [`sweep`]: running the points (rayon) and the streaming CSV;
-//! - [`merge`]: joining shard outputs into one sweep.
+//! - [`merge`]: joining shard outputs into one sweep;
+//! - [`plot`]: the sweep's plots (PNG, SVG).
 
 pub mod grid;
 pub mod merge;
+pub mod plot;
 pub mod sweep;
 
 pub use grid::{Axis, Grid, Shard};
 pub use merge::{merge_sweeps, MergeOutcome};
+pub use plot::{plot_sweep, SweepTable};
 pub use sweep::{run_sweep, EngineChoice, SweepManifest, SweepOptions, SweepOutcome};
 
 use thiserror::Error;

@@ -118,6 +118,8 @@ pub struct SweepOutcome {
     pub failed: usize,
     /// The CSV.
     pub csv: PathBuf,
+    /// The plots written beside it (whole-grid sweeps over one or two keys).
+    pub plots: Vec<PathBuf>,
 }
 
 /// The summary keys, in column order.
@@ -295,7 +297,13 @@ pub fn run_sweep(
     let rows = finished_rows(&csv_path, &header, &grid)?;
     write_rows(&csv_path, &header, rows.values())?;
     let error_column = header.len() - 1;
+    let plots = if opts.shard == Shard::ALL {
+        write_plots(&csv_path, &manifest, &opts.out)?
+    } else {
+        vec![]
+    };
     Ok(SweepOutcome {
+        plots,
         shard_points: total,
         computed: pending.len(),
         resumed,
@@ -306,6 +314,23 @@ pub fn run_sweep(
         csv: csv_path,
         grid,
     })
+}
+
+/// The plots of a complete sweep, beside its CSV.
+pub(crate) fn write_plots(
+    csv: &Path,
+    manifest: &SweepManifest,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, StudyError> {
+    let table = super::plot::SweepTable::read(csv, manifest)?;
+    let scene = Path::new(&manifest.scene)
+        .file_stem()
+        .map_or(String::new(), |s| s.to_string_lossy().into_owned());
+    let title = format!("piezostep sweep — {scene} ({:?} engine)", manifest.engine)
+        .replace("Engine3d", "3-D")
+        .replace("Rom", "ROM")
+        .replace("Both", "ROM and 3-D");
+    super::plot::plot_sweep(&table, &title, dir)
 }
 
 /// A manifest already in the directory must be this sweep's.

@@ -1,0 +1,320 @@
+//! Sweep plots with plotters, as PNG and SVG next to the sweep's CSV.
+//!
+//! One varied key: `sweep.png`/`.svg` with the mean velocity and the
+//! peak-to-peak velocity oscillation (mm/s) against the key, the reduced-order
+//! model (orange) and the 3-D engine (blue) overlaid. Two varied keys: heat
+//! maps of the same two quantities (one row per engine present) over the
+//! grid, with their colour scales. Text uses an embedded DejaVu Sans (no
+//! system fonts needed).
+
+use super::sweep::SweepManifest;
+use super::StudyError;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+const FONT: &[u8] = include_bytes!("font/DejaVuSans.ttf");
+const ROM_COLOUR: RGBColor = RGBColor(240, 140, 20);
+const ENGINE_COLOUR: RGBColor = RGBColor(30, 60, 160);
+const SIZE: (u32, u32) = (1100, 800);
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+            .map_err(|_| ())
+            .expect("the embedded font is a valid TTF");
+    });
+}
+
+/// One sweep's numbers, by column name, per point (NaN where missing).
+pub struct SweepTable {
+    /// Varied keys.
+    pub keys: Vec<String>,
+    /// Values of each key per row.
+    pub values: Vec<Vec<f64>>,
+    /// Column name → value per row.
+    pub columns: BTreeMap<String, Vec<f64>>,
+}
+
+impl SweepTable {
+    /// Read `csv` (rows of `manifest`'s grid).
+    pub fn read(csv: &Path, manifest: &SweepManifest) -> Result<SweepTable, StudyError> {
+        let grid = manifest.grid();
+        let header = super::sweep::header(&grid);
+        let rows = super::sweep::finished_rows(csv, &header, &grid)?;
+        let number = |s: &String| s.parse::<f64>().unwrap_or(f64::NAN);
+        let keys: Vec<String> = grid.axes.iter().map(|a| a.key.clone()).collect();
+        let values = (0..keys.len())
+            .map(|k| rows.values().map(|r| number(&r[1 + k])).collect())
+            .collect();
+        let columns = header
+            .iter()
+            .enumerate()
+            .skip(1 + keys.len())
+            .map(|(c, name)| (name.clone(), rows.values().map(|r| number(&r[c])).collect()))
+            .collect();
+        Ok(SweepTable {
+            keys,
+            values,
+            columns,
+        })
+    }
+
+    /// Whether any row has a value in `column`.
+    fn has(&self, column: &str) -> bool {
+        self.columns
+            .get(column)
+            .is_some_and(|c| c.iter().any(|v| v.is_finite()))
+    }
+}
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+/// The plotted quantities: (column suffix, axis label).
+const QUANTITIES: [(&str, &str); 2] = [
+    ("mean_velocity", "mean velocity (mm/s)"),
+    ("p2p_velocity", "p2p velocity oscillation (mm/s)"),
+];
+
+/// Write the sweep's plots (PNG and SVG) into `dir`; returns their paths
+/// (none for sweeps over more than two keys).
+pub fn plot_sweep(table: &SweepTable, title: &str, dir: &Path) -> Result<Vec<PathBuf>, StudyError> {
+    register_font();
+    let heat_map = match table.keys.len() {
+        1 => false,
+        2 => true,
+        _ => return Ok(vec![]),
+    };
+    let png = dir.join("sweep.png");
+    let svg = dir.join("sweep.svg");
+    let fail = |p: &Path| {
+        let p = p.display().to_string();
+        move |e: Box<dyn std::error::Error>| StudyError::Io {
+            path: p.clone(),
+            source: std::io::Error::other(e.to_string()),
+        }
+    };
+    let png_area = BitMapBackend::new(&png, SIZE).into_drawing_area();
+    render(heat_map, table, title, png_area).map_err(fail(&png))?;
+    let svg_area = SVGBackend::new(&svg, SIZE).into_drawing_area();
+    render(heat_map, table, title, svg_area).map_err(fail(&svg))?;
+    Ok(vec![png, svg])
+}
+
+fn render<DB: DrawingBackend>(
+    heat_map: bool,
+    t: &SweepTable,
+    title: &str,
+    area: DrawingArea<DB, Shift>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    if heat_map {
+        draw_heat_maps(t, title, area)
+    } else {
+        draw_lines(t, title, area)
+    }
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        lo.abs().max(1e-12) * 0.05
+    };
+    (lo - pad, hi + pad)
+}
+
+/// One key: v̄ and p2p against it, ROM and 3-D overlaid.
+fn draw_lines<DB: DrawingBackend>(
+    t: &SweepTable,
+    title: &str,
+    root: DrawingArea<DB, Shift>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 26))?;
+    let panels = root.split_evenly((2, 1));
+    let x = &t.values[0];
+    let (x0, x1) = range(x.iter().copied());
+    for (panel, (quantity, label)) in panels.iter().zip(QUANTITIES) {
+        let series: Vec<(&str, RGBColor, Vec<(f64, f64)>)> =
+            [("ROM", ROM_COLOUR, "rom"), ("3-D", ENGINE_COLOUR, "3d")]
+                .into_iter()
+                .filter(|(_, _, p)| t.has(&format!("{p}_{quantity}")))
+                .map(|(name, colour, p)| {
+                    let y = &t.columns[&format!("{p}_{quantity}")];
+                    let points = x
+                        .iter()
+                        .zip(y)
+                        .filter(|(_, y)| y.is_finite())
+                        .map(|(&x, &y)| (x, y * 1e3))
+                        .collect();
+                    (name, colour, points)
+                })
+                .collect();
+        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(t.keys[0].as_str())
+            .y_desc(label)
+            .label_style(("sans-serif", 16))
+            .draw()?;
+        for (name, colour, points) in series {
+            chart
+                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+                .label(name)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Two keys: heat maps of v̄ and p2p, one row per engine present.
+fn draw_heat_maps<DB: DrawingBackend>(
+    t: &SweepTable,
+    title: &str,
+    root: DrawingArea<DB, Shift>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 26))?;
+    let engines: Vec<(&str, &str)> = [("reduced-order model", "rom"), ("3-D engine", "3d")]
+        .into_iter()
+        .filter(|(_, p)| t.has(&format!("{p}_mean_velocity")))
+        .collect();
+    let rows = engines.len().max(1);
+    let panels = root.split_evenly((rows, 2));
+    let distinct = |v: &[f64]| {
+        let mut d: Vec<f64> = v.to_vec();
+        d.sort_by(f64::total_cmp);
+        d.dedup();
+        d
+    };
+    let (xs, ys) = (distinct(&t.values[0]), distinct(&t.values[1]));
+    let step = |d: &[f64]| {
+        if d.len() > 1 {
+            (d[d.len() - 1] - d[0]) / (d.len() - 1) as f64
+        } else {
+            1.0
+        }
+    };
+    let (dx, dy) = (step(&xs), step(&ys));
+    for (r, (engine, prefix)) in engines.iter().enumerate() {
+        for (c, (quantity, label)) in QUANTITIES.iter().enumerate() {
+            let panel = &panels[r * 2 + c];
+            let z: Vec<f64> = t.columns[&format!("{prefix}_{quantity}")]
+                .iter()
+                .map(|v| v * 1e3)
+                .collect();
+            let (lo, hi) = z
+                .iter()
+                .filter(|v| v.is_finite())
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            let (area, bar) = panel.split_horizontally(panel.dim_in_pixel().0 as i32 - 110);
+            let mut chart = ChartBuilder::on(&area)
+                .caption(format!("{engine}: {label}"), ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(
+                    (xs[0] - dx / 2.0)..(xs[xs.len() - 1] + dx / 2.0),
+                    (ys[0] - dy / 2.0)..(ys[ys.len() - 1] + dy / 2.0),
+                )?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .x_labels(6)
+                .y_labels(8)
+                .x_desc(t.keys[0].as_str())
+                .y_desc(t.keys[1].as_str())
+                .label_style(("sans-serif", 14))
+                .draw()?;
+            let shade = |v: f64| -> RGBColor {
+                if !v.is_finite() {
+                    return RGBColor(200, 200, 200);
+                }
+                let s = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+                ViridisRGB::get_color(s)
+            };
+            chart.draw_series(t.values[0].iter().zip(&t.values[1]).zip(&z).map(
+                |((&x, &y), &v)| {
+                    Rectangle::new(
+                        [(x - dx / 2.0, y - dy / 2.0), (x + dx / 2.0, y + dy / 2.0)],
+                        shade(v).filled(),
+                    )
+                },
+            ))?;
+            colour_bar(&bar, lo, hi)?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// A vertical colour scale from `lo` (bottom) to `hi` (top).
+fn colour_bar<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, lo: f64, hi: f64) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let (lo, hi) = if lo.is_finite() && hi > lo {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    };
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(50)
+        .margin_left(15)
+        .margin_right(5)
+        .set_label_area_size(LabelAreaPosition::Right, 50)
+        .build_cartesian_2d(0.0..1.0, lo..hi)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .label_style(("sans-serif", 12))
+        .draw()?;
+    let n = 64;
+    chart.draw_series((0..n).map(|i| {
+        let a = lo + (hi - lo) * i as f64 / n as f64;
+        let b = lo + (hi - lo) * (i + 1) as f64 / n as f64;
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            ViridisRGB::get_color((i as f64 + 0.5) / n as f64).filled(),
+        )
+    }))?;
+    Ok(())
+}
