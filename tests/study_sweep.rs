@@ -326,3 +326,124 @@ fn bad_sweep_arguments_are_input_errors_naming_the_argument() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// Mean velocities (ROM, 3-D) per row of a `both` sweep.
+fn mean_velocities(csv: &Path) -> Vec<(f64, f64)> {
+    let (header, rows) = read(csv);
+    let (r, e) = (
+        column(&header, "rom_mean_velocity"),
+        column(&header, "3d_mean_velocity"),
+    );
+    rows.iter()
+        .map(|row| (row[r].parse().unwrap(), row[e].parse().unwrap()))
+        .collect()
+}
+
+#[test]
+fn tilt_and_contact_angle_sweeps_follow_the_reduced_order_trend() {
+    // The shipped study scenes on three points each, 10 cycles (κ = 7 for
+    // the stage): the 3-D v̄ moves the way model B's does between
+    // neighbouring points, and stays within 3 % of it (measured within
+    // 1 % at 20 cycles; the issue's 2 % holds there, 3 % allows the
+    // shorter run's unsettled remainder).
+    for (study, vary) in [
+        ("studies/leveling.toml", "track.tilt=-0.03,0,0.03"),
+        (
+            "studies/contact_angle.toml",
+            "stage.contact_angle=0.6,0.9,1.2",
+        ),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut opts = options(study, &[vary], EngineChoice::Both, dir.path());
+        opts.sets = vec!["engine.cycles=10".into()];
+        let o = run_sweep(&opts, |_, _| {}).unwrap();
+        let v = mean_velocities(&o.csv);
+        for (rom, e3d) in &v {
+            assert!(
+                (e3d - rom).abs() < 0.03 * rom.abs(),
+                "{study}: 3-D {e3d} vs ROM {rom}"
+            );
+        }
+        for w in v.windows(2) {
+            let (d_rom, d_3d) = (w[1].0 - w[0].0, w[1].1 - w[0].1);
+            assert!(
+                d_rom.abs() > 0.01 * w[0].0.abs(),
+                "{study}: the ROM trend is not resolved: {v:?}"
+            );
+            assert!(
+                d_rom.signum() == d_3d.signum(),
+                "{study}: ROM and 3-D trends differ: {v:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn study_scenes_extend_their_base_scene() {
+    let base = scene("stage.toml", &[]);
+    let phase = scene("studies/phase.toml", &[]);
+    assert_eq!(phase.drive, base.drive);
+    assert_eq!(phase.stage, base.stage);
+    assert_eq!(phase.name.as_deref(), Some("phase"));
+    let (e, b) = (phase.engine.clone().unwrap(), base.engine.clone().unwrap());
+    assert_eq!((e.cycles, b.cycles), (20, 30));
+    // The base's model path is re-anchored to the study's directory.
+    assert_eq!(e.model, "../../models/dual_stack_stage.urdf");
+    assert_eq!(
+        phase.study.unwrap().vary,
+        vec!["drive.phase=0:1:11".to_string()]
+    );
+    // A missing base is named.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "extends = \"nowhere.toml\"\n").unwrap();
+    let err = piezostep::scene::load_scene(&bad, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("nowhere.toml"), "{err}");
+    let looped = dir.path().join("loop.toml");
+    std::fs::write(&looped, "extends = \"loop.toml\"\n").unwrap();
+    let err = piezostep::scene::load_scene(&looped, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("extends") && err.contains("loop"), "{err}");
+}
+
+#[test]
+fn compare_reports_the_3d_run_against_the_rom_with_its_figure() {
+    // The shipped tripod: v̄ within 1 % of model A (issue 3's tolerance;
+    // measured +0.14 %), three equal load shares (centre of mass over the
+    // tip centroid: three-point statics gives 1/3 each; 1 % allowed for the
+    // contact springs), the figure beside the report.
+    let dir = tempfile::tempdir().unwrap();
+    let o = piezostep(&[
+        "compare",
+        scene_path("tripod.toml").to_str().unwrap(),
+        "--quiet",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("compare.json")).unwrap())
+            .unwrap();
+    let rel = c["keys"]["mean_velocity"]["relative"].as_f64().unwrap();
+    assert!(rel.abs() < 0.01, "v̄ 3-D vs ROM {rel}");
+    let shares: Vec<f64> = c["load_share"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert_eq!(shares.len(), 3);
+    assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    assert!(
+        shares.iter().all(|s| (s - 1.0 / 3.0).abs() < 0.01 / 3.0),
+        "{shares:?}"
+    );
+    assert!(c["load_imbalance"].as_f64().unwrap() < 0.01);
+    let md = std::fs::read_to_string(dir.path().join("compare.md")).unwrap();
+    assert!(md.contains("![body velocity](compare_velocity.png)"));
+    let png = std::fs::read(dir.path().join("compare_velocity.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}

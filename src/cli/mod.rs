@@ -2,6 +2,7 @@
 //! and output formatting. It holds no physics: every number comes from
 //! [`crate::job`].
 
+mod compare;
 mod inspect;
 mod poincare;
 mod rom;
@@ -109,15 +110,15 @@ pub enum Command {
         /// Scene file, e.g. scenes/stage.toml.
         scene: PathBuf,
         /// A varied key: KEY=start:stop:count, KEY=a,b,c or KEY=±5% (repeatable;
-        /// the grid is their product).
-        #[arg(long = "vary", value_name = "KEY=SPEC", required = true)]
+        /// the grid is their product) [default: the scene's study.vary].
+        #[arg(long = "vary", value_name = "KEY=SPEC")]
         varies: Vec<String>,
         /// Override a scene value at every point (repeatable).
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
-        /// rom, 3d or both.
-        #[arg(long, default_value = "both")]
-        engine: String,
+        /// rom, 3d or both [default: the scene's study.engine, else both].
+        #[arg(long)]
+        engine: Option<String>,
         /// Run only the I-th of N slices of the grid (1 ≤ I ≤ N).
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
@@ -131,6 +132,9 @@ pub enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Run the 3-D engine and write a report against the reduced-order model
+    /// (OUT/compare.md with its figure, OUT/compare.json).
+    Compare(SceneArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -245,6 +249,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             quiet,
         }),
         Command::Merge { shards, out } => sweep::merge(&shards, &out),
+        Command::Compare(args) => compare::run(&args),
     }
 }
 

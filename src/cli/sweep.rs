@@ -10,7 +10,7 @@ pub(super) struct Args {
     pub scene: PathBuf,
     pub varies: Vec<String>,
     pub sets: Vec<String>,
-    pub engine: String,
+    pub engine: Option<String>,
     pub shard: Option<String>,
     pub jobs: Option<usize>,
     pub out: Option<PathBuf>,
@@ -18,9 +18,21 @@ pub(super) struct Args {
 }
 
 pub(super) fn run(a: Args) -> Result<(), Failure> {
-    let name = load_scene(&a.scene, &a.sets)?.display_name(&a.scene);
+    let scene = load_scene(&a.scene, &a.sets)?;
+    let name = scene.display_name(&a.scene);
+    // A study scene carries its sweep; --vary and --engine replace it.
+    let study = scene.study.as_ref();
+    let varies = if a.varies.is_empty() {
+        study.map_or_else(Vec::new, |s| s.vary.clone())
+    } else {
+        a.varies
+    };
+    let engine = a
+        .engine
+        .or_else(|| study.map(|s| s.engine.clone()))
+        .unwrap_or_else(|| "both".into());
     let opts = SweepOptions {
-        engine: EngineChoice::parse(&a.engine)?,
+        engine: EngineChoice::parse(&engine)?,
         shard: a.shard.as_deref().map_or(Ok(Shard::ALL), Shard::parse)?,
         out: a
             .out
@@ -28,7 +40,7 @@ pub(super) fn run(a: Args) -> Result<(), Failure> {
         threads: a.jobs.filter(|&n| n > 0),
         scene: a.scene,
         sets: a.sets,
-        varies: a.varies,
+        varies,
     };
     let bar = if a.quiet {
         indicatif::ProgressBar::hidden()

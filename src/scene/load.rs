@@ -66,16 +66,74 @@ pub fn load_scene(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
 
 /// Parse scene text (`path` is used in messages only), apply `sets`, validate.
 pub fn parse_scene(text: &str, path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
-    let mut tree: Value = toml::from_str(text).map_err(|e| SceneError::Syntax {
-        path: path.to_path_buf(),
-        message: e.to_string().trim().replace('\n', " "),
-    })?;
+    let mut tree = with_base(parse_tree(text, path)?, path, 0)?;
     for arg in sets {
         apply_set(&mut tree, arg, path)?;
     }
     let scene = typed(tree, path)?;
     scene.validate(path)?;
     Ok(scene)
+}
+
+fn parse_tree(text: &str, path: &Path) -> Result<Value, SceneError> {
+    toml::from_str(text).map_err(|e| SceneError::Syntax {
+        path: path.to_path_buf(),
+        message: e.to_string().trim().replace('\n', " "),
+    })
+}
+
+/// `extends = "BASE.toml"`: the scene is its base (read relative to the
+/// scene file) with the scene's own keys laid over it, table by table. The
+/// base's `engine.model` is re-anchored so it still names the same file.
+fn with_base(mut tree: Value, path: &Path, depth: usize) -> Result<Value, SceneError> {
+    let Some(base) = tree.as_table_mut().and_then(|t| t.remove("extends")) else {
+        return Ok(tree);
+    };
+    let invalid = |allowed: &str| SceneError::Invalid {
+        path: path.to_path_buf(),
+        key: "extends".into(),
+        value: base.to_string(),
+        allowed: allowed.into(),
+    };
+    let Some(base_name) = base.as_str() else {
+        return Err(invalid("a file name, e.g. extends = \"../stage.toml\""));
+    };
+    if depth >= 8 {
+        return Err(invalid("at most 8 levels of extends (is there a loop?)"));
+    }
+    let base_rel = Path::new(base_name);
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base_rel);
+    let text = std::fs::read_to_string(&base_path).map_err(|source| SceneError::Io {
+        path: base_path.clone(),
+        source,
+    })?;
+    let mut base_tree = with_base(parse_tree(&text, &base_path)?, &base_path, depth + 1)?;
+    let model = base_tree.get_mut("engine").and_then(|e| e.get_mut("model"));
+    if let Some(Value::String(m)) = model {
+        if Path::new(m.as_str()).is_relative() {
+            let anchored = base_rel.parent().unwrap_or(Path::new("")).join(m.as_str());
+            *m = anchored.to_string_lossy().into_owned();
+        }
+    }
+    overlay(&mut base_tree, tree);
+    Ok(base_tree)
+}
+
+/// Lay `top` over `base`: tables merge key by key, anything else replaces.
+fn overlay(base: &mut Value, top: Value) {
+    match (base, top) {
+        (Value::Table(b), Value::Table(t)) => {
+            for (k, v) in t {
+                match b.get_mut(&k) {
+                    Some(slot) => overlay(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, top) => *slot = top,
+    }
 }
 
 /// Apply one `key=value` override to a scene tree. The value is read as a

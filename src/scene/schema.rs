@@ -44,6 +44,24 @@ pub struct Scene {
     /// 3-D engine settings (`piezostep run`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engine: Option<Engine>,
+    /// The sweep `piezostep sweep` runs when given no `--vary` (study scenes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub study: Option<Study>,
+}
+
+/// A shipped study: what to vary and with which engines.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Study {
+    /// `KEY=SPEC` axes, as for `--vary`.
+    pub vary: Vec<String>,
+    /// `rom`, `3d` or `both` (default `both`).
+    #[serde(default = "default_study_engine")]
+    pub engine: String,
+}
+
+fn default_study_engine() -> String {
+    "both".into()
 }
 
 /// The 3-D engine (MODEL §6): URDF model, actuated joints, solver settings.

@@ -1,17 +1,21 @@
 //! Studies: parameter sweeps of a scene over a grid of values, run in
 //! parallel, written row by row so an interrupted sweep resumes, split into
-//! shards for batch schedulers and merged back.
+//! shards for batch schedulers and merged back; their plots; and the
+//! ROM-vs-3-D comparison report.
 //!
 //! - [`grid`]: `--vary KEY=SPEC` axes and their cartesian product, shards;
 //! - [`sweep`]: running the points (rayon) and the streaming CSV;
 //! - [`merge`]: joining shard outputs into one sweep;
-//! - [`plot`]: the sweep's plots (PNG, SVG).
+//! - [`plot`]: the sweep's plots (PNG, SVG);
+//! - [`compare`]: the ROM-vs-3-D report of one scene.
 
+pub mod compare;
 pub mod grid;
 pub mod merge;
 pub mod plot;
 pub mod sweep;
 
+pub use compare::{write_comparison, Comparison};
 pub use grid::{Axis, Grid, Shard};
 pub use merge::{merge_sweeps, MergeOutcome};
 pub use plot::{plot_sweep, SweepTable};

@@ -15,8 +15,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 const FONT: &[u8] = include_bytes!("font/DejaVuSans.ttf");
-const ROM_COLOUR: RGBColor = RGBColor(240, 140, 20);
-const ENGINE_COLOUR: RGBColor = RGBColor(30, 60, 160);
+/// The reduced-order model's colour.
+pub const ROM_COLOUR: RGBColor = RGBColor(240, 140, 20);
+/// The 3-D engine's colour.
+pub const ENGINE_COLOUR: RGBColor = RGBColor(30, 60, 160);
 const SIZE: (u32, u32) = (1100, 800);
 
 fn register_font() {
@@ -89,17 +91,10 @@ pub fn plot_sweep(table: &SweepTable, title: &str, dir: &Path) -> Result<Vec<Pat
     };
     let png = dir.join("sweep.png");
     let svg = dir.join("sweep.svg");
-    let fail = |p: &Path| {
-        let p = p.display().to_string();
-        move |e: Box<dyn std::error::Error>| StudyError::Io {
-            path: p.clone(),
-            source: std::io::Error::other(e.to_string()),
-        }
-    };
     let png_area = BitMapBackend::new(&png, SIZE).into_drawing_area();
-    render(heat_map, table, title, png_area).map_err(fail(&png))?;
+    render(heat_map, table, title, png_area).map_err(plot_error(&png))?;
     let svg_area = SVGBackend::new(&svg, SIZE).into_drawing_area();
-    render(heat_map, table, title, svg_area).map_err(fail(&svg))?;
+    render(heat_map, table, title, svg_area).map_err(plot_error(&svg))?;
     Ok(vec![png, svg])
 }
 
@@ -136,6 +131,104 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A named, coloured line of (x, y) points.
+pub type Line = (String, RGBColor, Vec<(f64, f64)>);
+
+/// Draw `lines` in `area` with axis labels and a legend; `markers` adds a
+/// dot at every point.
+fn line_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    x_label: &str,
+    y_label: &str,
+    lines: &[Line],
+    markers: bool,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    let (x0, x1) = range(lines.iter().flat_map(|l| l.2.iter().map(|p| p.0)));
+    let (y0, y1) = range(lines.iter().flat_map(|l| l.2.iter().map(|p| p.1)));
+    let mut chart = ChartBuilder::on(area)
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    for (name, colour, points) in lines {
+        let colour = *colour;
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
+            .label(name.as_str())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        if markers {
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    Ok(())
+}
+
+/// Write a figure of stacked line panels (each: x label, y label, lines)
+/// as PNG and SVG at `stem`.png/.svg.
+pub fn write_line_figure(
+    stem: &Path,
+    title: &str,
+    panels: &[(String, String, Vec<Line>)],
+) -> Result<Vec<PathBuf>, StudyError> {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    fn draw<DB: DrawingBackend>(
+        area: DrawingArea<DB, Shift>,
+        title: &str,
+        panels: &[(String, String, Vec<Line>)],
+    ) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        area.fill(&WHITE)?;
+        let area = area.titled(title, ("sans-serif", 26))?;
+        for (a, (x, y, lines)) in area.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            line_panel(a, x, y, lines, false)?;
+        }
+        area.present()?;
+        Ok(())
+    }
+    draw(
+        BitMapBackend::new(&png, SIZE).into_drawing_area(),
+        title,
+        panels,
+    )
+    .map_err(plot_error(&png))?;
+    draw(
+        SVGBackend::new(&svg, SIZE).into_drawing_area(),
+        title,
+        panels,
+    )
+    .map_err(plot_error(&svg))?;
+    Ok(vec![png, svg])
+}
+
+fn plot_error(p: &Path) -> impl Fn(Box<dyn std::error::Error>) -> StudyError {
+    let p = p.display().to_string();
+    move |e| StudyError::Io {
+        path: p.clone(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
+
 /// One key: v̄ and p2p against it, ROM and 3-D overlaid.
 fn draw_lines<DB: DrawingBackend>(
     t: &SweepTable,
@@ -147,52 +240,23 @@ where
 {
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 26))?;
-    let panels = root.split_evenly((2, 1));
     let x = &t.values[0];
-    let (x0, x1) = range(x.iter().copied());
-    for (panel, (quantity, label)) in panels.iter().zip(QUANTITIES) {
-        let series: Vec<(&str, RGBColor, Vec<(f64, f64)>)> =
-            [("ROM", ROM_COLOUR, "rom"), ("3-D", ENGINE_COLOUR, "3d")]
-                .into_iter()
-                .filter(|(_, _, p)| t.has(&format!("{p}_{quantity}")))
-                .map(|(name, colour, p)| {
-                    let y = &t.columns[&format!("{p}_{quantity}")];
-                    let points = x
-                        .iter()
-                        .zip(y)
-                        .filter(|(_, y)| y.is_finite())
-                        .map(|(&x, &y)| (x, y * 1e3))
-                        .collect();
-                    (name, colour, points)
-                })
-                .collect();
-        let (y0, y1) = range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let mut chart = ChartBuilder::on(panel)
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        chart
-            .configure_mesh()
-            .x_desc(t.keys[0].as_str())
-            .y_desc(label)
-            .label_style(("sans-serif", 16))
-            .draw()?;
-        for (name, colour, points) in series {
-            chart
-                .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
-                .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
-            chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
-        }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()?;
+    for (panel, (quantity, label)) in root.split_evenly((2, 1)).iter().zip(QUANTITIES) {
+        let lines: Vec<Line> = [("ROM", ROM_COLOUR, "rom"), ("3-D", ENGINE_COLOUR, "3d")]
+            .into_iter()
+            .filter(|(_, _, p)| t.has(&format!("{p}_{quantity}")))
+            .map(|(name, colour, p)| {
+                let y = &t.columns[&format!("{p}_{quantity}")];
+                let points = x
+                    .iter()
+                    .zip(y)
+                    .filter(|(_, y)| y.is_finite())
+                    .map(|(&x, &y)| (x, y * 1e3))
+                    .collect();
+                (name.to_string(), colour, points)
+            })
+            .collect();
+        line_panel(panel, &t.keys[0], label, &lines, true)?;
     }
     root.present()?;
     Ok(())

@@ -226,7 +226,8 @@ pub fn run_sweep(
     if axes.is_empty() {
         return Err(StudyError::Spec {
             arg: "sweep".into(),
-            message: "nothing to vary: give at least one --vary KEY=SPEC".into(),
+            message: "nothing to vary: give --vary KEY=SPEC or use a scene with a [study] section"
+                .into(),
         });
     }
     let grid = Grid { axes };
