@@ -57,6 +57,10 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
     write_poincare(&dir.join("poincare.csv"), &report.maps)?;
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
     std::fs::write(dir.join("summary.json"), &json)?;
+    if !report.sensitivity.is_empty() {
+        let title = format!("piezostep rom — {name}: steady-state velocity error e_ss (MODEL §5)");
+        crate::study::write_sensitivity_figure(&report.sensitivity, &title, &dir)?;
+    }
     if let Some(rec) = rec {
         rerun_log::log_rom_report(&rec, &report, &table, &summary)?;
         rerun_log::close(rec)?;

@@ -18,7 +18,7 @@ pub mod sweep;
 pub use compare::{write_comparison, Comparison};
 pub use grid::{Axis, Grid, Shard};
 pub use merge::{merge_sweeps, MergeOutcome};
-pub use plot::{plot_sweep, SweepTable};
+pub use plot::{plot_sweep, write_sensitivity_figure, SweepTable};
 pub use sweep::{run_sweep, EngineChoice, SweepManifest, SweepOptions, SweepOutcome};
 
 use thiserror::Error;

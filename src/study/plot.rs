@@ -382,3 +382,76 @@ where
     }))?;
     Ok(())
 }
+
+/// The sensitivity study's figure (`sensitivity.png`/`.svg` in `dir`): e_ss
+/// (percent) for each perturbed key, one bar per change (−, +).
+pub fn write_sensitivity_figure(
+    entries: &[crate::analysis::SensitivityEntry],
+    title: &str,
+    dir: &Path,
+) -> Result<Vec<PathBuf>, StudyError> {
+    register_font();
+    let png = dir.join("sensitivity.png");
+    let svg = dir.join("sensitivity.svg");
+    draw_bars(BitMapBackend::new(&png, SIZE).into_drawing_area(), title, entries).map_err(plot_error(&png))?;
+    draw_bars(SVGBackend::new(&svg, SIZE).into_drawing_area(), title, entries).map_err(plot_error(&svg))?;
+    Ok(vec![png, svg])
+}
+
+fn draw_bars<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    entries: &[crate::analysis::SensitivityEntry],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let mut keys: Vec<&str> = entries.iter().map(|e| e.key.as_str()).collect();
+    keys.dedup();
+    let (lo, hi) = range(entries.iter().map(|e| e.e_ss).chain([0.0]));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 26))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..keys.len() as f64, lo..hi)?;
+    let names = keys.clone();
+    let label = move |x: &f64| {
+        let i = x.floor() as usize;
+        if (x - i as f64 - 0.5).abs() < 1e-9 && i < names.len() {
+            names[i].to_string()
+        } else {
+            String::new()
+        }
+    };
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(2 * keys.len() + 1)
+        .x_label_formatter(&label)
+        .y_desc("e_ss (%) with the input for the nominal plant")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    for (sign, colour, offset) in [(-1.0, ROM_COLOUR, 0.15), (1.0, ENGINE_COLOUR, 0.5)] {
+        let bars = entries
+            .iter()
+            .filter(|e| e.change.signum() == sign)
+            .filter_map(|e| {
+                let i = keys.iter().position(|k| *k == e.key)? as f64;
+                Some(Rectangle::new([(i + offset, 0.0), (i + offset + 0.35, e.e_ss)], colour.filled()))
+            });
+        chart
+            .draw_series(bars)?
+            .label(if sign < 0.0 { "parameter −5 %" } else { "parameter +5 %" })
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], colour.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
