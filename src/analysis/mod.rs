@@ -4,6 +4,7 @@
 
 pub mod metrics;
 pub mod poincare;
+pub mod scanning;
 pub mod sensitivity;
 pub mod series;
 pub mod settling;

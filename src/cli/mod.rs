@@ -7,6 +7,7 @@ mod inspect;
 mod poincare;
 mod rom;
 mod run;
+mod scan;
 mod sweep;
 mod view;
 
@@ -135,6 +136,9 @@ pub enum Command {
     /// Run the 3-D engine and write a report against the reduced-order model
     /// (OUT/compare.md with its figure, OUT/compare.json).
     Compare(SceneArgs),
+    /// Run the triangular position scan of a scene's [scan] section (drive
+    /// reversed at ±scan.y_trans): overscan and settle cycles per reversal.
+    Scan(SceneArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -250,6 +254,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         }),
         Command::Merge { shards, out } => sweep::merge(&shards, &out),
         Command::Compare(args) => compare::run(&args),
+        Command::Scan(args) => scan::run(&args),
     }
 }
 

@@ -365,3 +365,35 @@ pub fn sensitivity(
     }
     Ok(out)
 }
+
+/// The position scan of a scene's `[scan]` section (prescribed tips): the
+/// scene's drive and its reverse, their steady cycles, and the scan.
+pub fn run_scan(scene: &Scene, path: &Path) -> Result<analysis::scanning::Scan, JobError> {
+    let spec = scene.scan.as_ref().ok_or_else(|| {
+        JobError::Engine(format!(
+            "{}: no [scan] section: position scanning needs scan.y_trans (m)",
+            path.display()
+        ))
+    })?;
+    if scene.device == DeviceKind::Tripod && scene.tripod.tip == TipMode::Voltage {
+        return Err(JobError::Engine(format!(
+            "{}: scanning with tripod.tip = \"voltage\" is not available; use \"kinematic\"",
+            path.display()
+        )));
+    }
+    let mut reverse = scene.clone();
+    reverse.drive.direction = -scene.drive.direction;
+    let forward = build_device(scene, None)?;
+    let backward = build_device(&reverse, None)?;
+    let (s_fwd, _) = steady_metrics(&forward, scene)?;
+    let (s_bwd, _) = steady_metrics(&backward, &reverse)?;
+    analysis::scanning::scan(
+        [&forward, &backward],
+        [&s_fwd, &s_bwd],
+        spec.y_trans,
+        spec.legs,
+        scene.analysis.settling_threshold,
+        scene.simulation.samples_per_cycle,
+    )
+    .map_err(|e| JobError::Engine(format!("{}: {e}", path.display())))
+}

@@ -44,9 +44,29 @@ pub struct Scene {
     /// 3-D engine settings (`piezostep run`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engine: Option<Engine>,
+    /// Position scanning (`piezostep scan`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scan: Option<Scan>,
     /// The sweep `piezostep sweep` runs when given no `--vary` (study scenes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub study: Option<Study>,
+}
+
+/// A triangular position scan (MODEL §5): step toward +y_trans, reverse the
+/// drive (y_p ↔ −y_p) when the position reaches it, step back to −y_trans,
+/// and so on.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scan {
+    /// Turning positions ±y_trans, m (from the start at 0).
+    pub y_trans: f64,
+    /// Scan legs (reversals) to run.
+    #[serde(default = "default_scan_legs")]
+    pub legs: usize,
+}
+
+fn default_scan_legs() -> usize {
+    4
 }
 
 /// A shipped study: what to vary and with which engines.

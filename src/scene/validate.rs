@@ -98,6 +98,10 @@ impl Scene {
             DeviceKind::Stage => self.validate_stage(&c),
         }?;
         self.validate_numerics(&c)?;
+        if let Some(s) = &self.scan {
+            c.positive("scan.y_trans", s.y_trans, "m")?;
+            c.count("scan.legs", s.legs, 1)?;
+        }
         if let Some(e) = &self.engine {
             self.validate_engine(&c, e)?;
         }

@@ -393,8 +393,18 @@ pub fn write_sensitivity_figure(
     register_font();
     let png = dir.join("sensitivity.png");
     let svg = dir.join("sensitivity.svg");
-    draw_bars(BitMapBackend::new(&png, SIZE).into_drawing_area(), title, entries).map_err(plot_error(&png))?;
-    draw_bars(SVGBackend::new(&svg, SIZE).into_drawing_area(), title, entries).map_err(plot_error(&svg))?;
+    draw_bars(
+        BitMapBackend::new(&png, SIZE).into_drawing_area(),
+        title,
+        entries,
+    )
+    .map_err(plot_error(&png))?;
+    draw_bars(
+        SVGBackend::new(&svg, SIZE).into_drawing_area(),
+        title,
+        entries,
+    )
+    .map_err(plot_error(&svg))?;
     Ok(vec![png, svg])
 }
 
@@ -439,11 +449,18 @@ where
             .filter(|e| e.change.signum() == sign)
             .filter_map(|e| {
                 let i = keys.iter().position(|k| *k == e.key)? as f64;
-                Some(Rectangle::new([(i + offset, 0.0), (i + offset + 0.35, e.e_ss)], colour.filled()))
+                Some(Rectangle::new(
+                    [(i + offset, 0.0), (i + offset + 0.35, e.e_ss)],
+                    colour.filled(),
+                ))
             });
         chart
             .draw_series(bars)?
-            .label(if sign < 0.0 { "parameter −5 %" } else { "parameter +5 %" })
+            .label(if sign < 0.0 {
+                "parameter −5 %"
+            } else {
+                "parameter +5 %"
+            })
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], colour.filled()));
     }
     chart
