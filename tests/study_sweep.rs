@@ -172,6 +172,26 @@ fn resume_keeps_finished_rows_and_computes_only_the_missing_points() {
         lines[2..],
         "the missing rows are computed as before"
     );
+    // The scene edited since: a different sweep, refused (not resumed
+    // with stale rows).
+    let copy = dir.path().join("tripod_copy.toml");
+    let text = std::fs::read_to_string(scene_path("tripod.toml")).unwrap();
+    let text = text.replace(
+        "../models/",
+        &format!("{}/models/", env!("CARGO_MANIFEST_DIR")),
+    );
+    std::fs::write(&copy, &text).unwrap();
+    let mut edited = options(
+        "tripod.toml",
+        &["drive.frequency=60:120:4"],
+        EngineChoice::Rom,
+        &dir.path().join("edit"),
+    );
+    edited.scene = copy.clone();
+    run_sweep(&edited, |_, _| {}).unwrap();
+    std::fs::write(&copy, text.replace("mu_k = 0.4", "mu_k = 0.41")).unwrap();
+    let err = run_sweep(&edited, |_, _| {}).unwrap_err().to_string();
+    assert!(err.contains("different sweep"), "{err}");
     // A different sweep in the same directory is refused.
     let other = options(
         "tripod.toml",

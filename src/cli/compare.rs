@@ -1,8 +1,7 @@
 //! `piezostep compare SCENE`: the 3-D run against the reduced-order model,
 //! as a Markdown report with its figure and a JSON file.
 
-use super::{output_dir, progress_bar, Failure, SceneArgs};
-use crate::job::engine::run_3d;
+use super::{output_dir, run_3d_with_progress, Failure, SceneArgs};
 use crate::scene::load_scene;
 use crate::study::write_comparison;
 
@@ -10,12 +9,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let scene = load_scene(&args.scene, &args.sets)?;
     let name = scene.display_name(&args.scene);
     let dir = output_dir(args, &name)?;
-    let bar = progress_bar(args, 1000);
-    bar.set_message("3-D engine");
-    let report = run_3d(&scene, &args.scene, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })?;
-    bar.finish_and_clear();
+    let report = run_3d_with_progress(args, &scene)?;
     let (md, c) = write_comparison(&report, &dir)?;
     if args.json {
         println!(

@@ -69,6 +69,35 @@ impl RecordArgs {
     }
 }
 
+/// `sweep` options.
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// Scene file, e.g. scenes/stage.toml.
+    pub scene: PathBuf,
+    /// A varied key: KEY=start:stop:count, KEY=a,b,c or KEY=±5% (repeatable;
+    /// the grid is their product) [default: the scene's study.vary].
+    #[arg(long = "vary", value_name = "KEY=SPEC")]
+    pub varies: Vec<String>,
+    /// Override a scene value at every point (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+    /// rom, 3d or both [default: the scene's study.engine, else both].
+    #[arg(long)]
+    pub engine: Option<String>,
+    /// Run only the I-th of N slices of the grid (1 ≤ I ≤ N).
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Worker threads [default: one per core].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Output directory [default: out/SCENE_NAME/sweep].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
 /// Subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -107,36 +136,11 @@ pub enum Command {
     },
     /// Sweep scene keys over a grid, in parallel, with ROM and/or 3-D
     /// results per point in OUT/sweep.csv (resumable; shardable).
-    Sweep {
-        /// Scene file, e.g. scenes/stage.toml.
-        scene: PathBuf,
-        /// A varied key: KEY=start:stop:count, KEY=a,b,c or KEY=±5% (repeatable;
-        /// the grid is their product) [default: the scene's study.vary].
-        #[arg(long = "vary", value_name = "KEY=SPEC")]
-        varies: Vec<String>,
-        /// Override a scene value at every point (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        sets: Vec<String>,
-        /// rom, 3d or both [default: the scene's study.engine, else both].
-        #[arg(long)]
-        engine: Option<String>,
-        /// Run only the I-th of N slices of the grid (1 ≤ I ≤ N).
-        #[arg(long, value_name = "I/N")]
-        shard: Option<String>,
-        /// Worker threads [default: one per core].
-        #[arg(long)]
-        jobs: Option<usize>,
-        /// Output directory [default: out/SCENE_NAME/sweep].
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// No progress bar.
-        #[arg(long, short)]
-        quiet: bool,
-    },
+    Sweep(SweepArgs),
     /// Run the 3-D engine and write a report against the reduced-order model
     /// (OUT/compare.md with its figure, OUT/compare.json).
     Compare(SceneArgs),
-    /// Run the triangular position scan of a scene's [scan] section (drive
+    /// Run the triangular position scan of a scene's `[scan]` section (drive
     /// reversed at ±scan.y_trans): overscan and settle cycles per reversal.
     Scan(SceneArgs),
     /// Join the output directories of sweep shards into one sweep.
@@ -233,25 +237,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
             log_every,
         } => run::run(&args, &record, log_every),
         Command::View { file } => view::run(&file),
-        Command::Sweep {
-            scene,
-            varies,
-            sets,
-            engine,
-            shard,
-            jobs,
-            out,
-            quiet,
-        } => sweep::run(sweep::Args {
-            scene,
-            varies,
-            sets,
-            engine,
-            shard,
-            jobs,
-            out,
-            quiet,
-        }),
+        Command::Sweep(args) => sweep::run(args),
         Command::Merge { shards, out } => sweep::merge(&shards, &out),
         Command::Compare(args) => compare::run(&args),
         Command::Scan(args) => scan::run(&args),
@@ -272,6 +258,20 @@ fn progress_bar(args: &SceneArgs, len: u64) -> indicatif::ProgressBar {
         .progress_chars("=> "),
     );
     bar
+}
+
+/// The 3-D job of `scene`, with a progress bar.
+fn run_3d_with_progress(
+    args: &SceneArgs,
+    scene: &crate::scene::Scene,
+) -> Result<crate::job::engine::EngineReport, Failure> {
+    let bar = progress_bar(args, 1000);
+    bar.set_message("3-D engine");
+    let report = crate::job::engine::run_3d(scene, &args.scene, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
+    bar.finish_and_clear();
+    Ok(report)
 }
 
 /// Output directory of a run, created.

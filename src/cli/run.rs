@@ -1,8 +1,8 @@
 //! `piezostep run SCENE`: the 3-D engine with CSV/JSON output and the
 //! reduced-order comparison.
 
-use super::{mm_s, output_dir, progress_bar, Failure, RecordArgs, SceneArgs};
-use crate::job::engine::{run_3d, EngineSummary};
+use super::{mm_s, output_dir, run_3d_with_progress, Failure, RecordArgs, SceneArgs};
+use crate::job::engine::EngineSummary;
 use crate::record::rerun_log::{self, layout};
 use crate::record::CoreSummary;
 use crate::record::{write_engine_body, write_engine_contacts};
@@ -26,12 +26,7 @@ pub(super) fn run(
         &name,
         layout::engine_layout(),
     )?;
-    let bar = progress_bar(args, 1000);
-    bar.set_message("3-D engine");
-    let report = run_3d(&scene, &args.scene, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })?;
-    bar.finish_and_clear();
+    let report = run_3d_with_progress(args, &scene)?;
     write_engine_body(
         &dir.join("engine_body.csv"),
         &report.run,

@@ -1,23 +1,11 @@
 //! `piezostep sweep` and `piezostep merge`.
 
-use super::Failure;
+use super::{Failure, SweepArgs};
 use crate::scene::load_scene;
 use crate::study::{merge_sweeps, run_sweep, EngineChoice, Shard, SweepOptions};
 use std::path::{Path, PathBuf};
 
-/// The parsed `sweep` arguments.
-pub(super) struct Args {
-    pub scene: PathBuf,
-    pub varies: Vec<String>,
-    pub sets: Vec<String>,
-    pub engine: Option<String>,
-    pub shard: Option<String>,
-    pub jobs: Option<usize>,
-    pub out: Option<PathBuf>,
-    pub quiet: bool,
-}
-
-pub(super) fn run(a: Args) -> Result<(), Failure> {
+pub(super) fn run(a: SweepArgs) -> Result<(), Failure> {
     let scene = load_scene(&a.scene, &a.sets)?;
     let name = scene.display_name(&a.scene);
     // A study scene carries its sweep; --vary and --engine replace it.

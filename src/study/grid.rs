@@ -74,8 +74,11 @@ fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
     if n == 1 {
         return vec![a];
     }
+    // Weighted ends rather than a + i·step: the ends are exact and round
+    // values stay round (100e-6:250e-6:4 gives 1.5e-4, not 1.5000000000000001e-4).
+    let m = (n - 1) as f64;
     (0..n)
-        .map(|i| a + (b - a) * i as f64 / (n - 1) as f64)
+        .map(|i| (a * (m - i as f64) + b * i as f64) / m)
         .collect()
 }
 

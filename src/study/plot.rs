@@ -74,6 +74,27 @@ impl SweepTable {
 
 type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
+/// Something drawn on any plotters backend.
+trait Figure {
+    fn draw<DB: DrawingBackend>(&self, area: DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static;
+}
+
+/// Draw `figure` to `stem`.png and `stem`.svg.
+fn save(figure: &impl Figure, stem: &Path) -> Result<Vec<PathBuf>, StudyError> {
+    register_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    figure
+        .draw(BitMapBackend::new(&png, SIZE).into_drawing_area())
+        .map_err(plot_error(&png))?;
+    figure
+        .draw(SVGBackend::new(&svg, SIZE).into_drawing_area())
+        .map_err(plot_error(&svg))?;
+    Ok(vec![png, svg])
+}
+
 /// The plotted quantities: (column suffix, axis label).
 const QUANTITIES: [(&str, &str); 2] = [
     ("mean_velocity", "mean velocity (mm/s)"),
@@ -83,34 +104,27 @@ const QUANTITIES: [(&str, &str); 2] = [
 /// Write the sweep's plots (PNG and SVG) into `dir`; returns their paths
 /// (none for sweeps over more than two keys).
 pub fn plot_sweep(table: &SweepTable, title: &str, dir: &Path) -> Result<Vec<PathBuf>, StudyError> {
-    register_font();
-    let heat_map = match table.keys.len() {
-        1 => false,
-        2 => true,
-        _ => return Ok(vec![]),
-    };
-    let png = dir.join("sweep.png");
-    let svg = dir.join("sweep.svg");
-    let png_area = BitMapBackend::new(&png, SIZE).into_drawing_area();
-    render(heat_map, table, title, png_area).map_err(plot_error(&png))?;
-    let svg_area = SVGBackend::new(&svg, SIZE).into_drawing_area();
-    render(heat_map, table, title, svg_area).map_err(plot_error(&svg))?;
-    Ok(vec![png, svg])
+    if !(1..=2).contains(&table.keys.len()) {
+        return Ok(vec![]);
+    }
+    save(&SweepFigure { table, title }, &dir.join("sweep"))
 }
 
-fn render<DB: DrawingBackend>(
-    heat_map: bool,
-    t: &SweepTable,
-    title: &str,
-    area: DrawingArea<DB, Shift>,
-) -> DrawResult
-where
-    DB::ErrorType: 'static,
-{
-    if heat_map {
-        draw_heat_maps(t, title, area)
-    } else {
-        draw_lines(t, title, area)
+struct SweepFigure<'a> {
+    table: &'a SweepTable,
+    title: &'a str,
+}
+
+impl Figure for SweepFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, area: DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        if self.table.keys.len() == 2 {
+            draw_heat_maps(self.table, self.title, area)
+        } else {
+            draw_lines(self.table, self.title, area)
+        }
     }
 }
 
@@ -187,38 +201,31 @@ pub fn write_line_figure(
     title: &str,
     panels: &[(String, String, Vec<Line>)],
 ) -> Result<Vec<PathBuf>, StudyError> {
-    register_font();
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    fn draw<DB: DrawingBackend>(
-        area: DrawingArea<DB, Shift>,
-        title: &str,
-        panels: &[(String, String, Vec<Line>)],
-    ) -> DrawResult
+    save(&LineFigure { title, panels }, stem)
+}
+
+struct LineFigure<'a> {
+    title: &'a str,
+    panels: &'a [(String, String, Vec<Line>)],
+}
+
+impl Figure for LineFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, area: DrawingArea<DB, Shift>) -> DrawResult
     where
         DB::ErrorType: 'static,
     {
         area.fill(&WHITE)?;
-        let area = area.titled(title, ("sans-serif", 26))?;
-        for (a, (x, y, lines)) in area.split_evenly((panels.len(), 1)).iter().zip(panels) {
+        let area = area.titled(self.title, ("sans-serif", 26))?;
+        for (a, (x, y, lines)) in area
+            .split_evenly((self.panels.len(), 1))
+            .iter()
+            .zip(self.panels)
+        {
             line_panel(a, x, y, lines, false)?;
         }
         area.present()?;
         Ok(())
     }
-    draw(
-        BitMapBackend::new(&png, SIZE).into_drawing_area(),
-        title,
-        panels,
-    )
-    .map_err(plot_error(&png))?;
-    draw(
-        SVGBackend::new(&svg, SIZE).into_drawing_area(),
-        title,
-        panels,
-    )
-    .map_err(plot_error(&svg))?;
-    Ok(vec![png, svg])
 }
 
 fn plot_error(p: &Path) -> impl Fn(Box<dyn std::error::Error>) -> StudyError {
@@ -390,22 +397,21 @@ pub fn write_sensitivity_figure(
     title: &str,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, StudyError> {
-    register_font();
-    let png = dir.join("sensitivity.png");
-    let svg = dir.join("sensitivity.svg");
-    draw_bars(
-        BitMapBackend::new(&png, SIZE).into_drawing_area(),
-        title,
-        entries,
-    )
-    .map_err(plot_error(&png))?;
-    draw_bars(
-        SVGBackend::new(&svg, SIZE).into_drawing_area(),
-        title,
-        entries,
-    )
-    .map_err(plot_error(&svg))?;
-    Ok(vec![png, svg])
+    save(&BarFigure { entries, title }, &dir.join("sensitivity"))
+}
+
+struct BarFigure<'a> {
+    entries: &'a [crate::analysis::SensitivityEntry],
+    title: &'a str,
+}
+
+impl Figure for BarFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, area: DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
+    {
+        draw_bars(area, self.title, self.entries)
+    }
 }
 
 fn draw_bars<DB: DrawingBackend>(

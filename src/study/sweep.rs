@@ -77,6 +77,9 @@ pub struct SweepManifest {
     pub scene: String,
     /// Common overrides.
     pub sets: Vec<String>,
+    /// The scene as resolved (base scenes, overrides) before the varied
+    /// keys: an edited scene file is a different sweep, not a resume.
+    pub resolved: Scene,
     /// Varied keys and their values.
     pub axes: Vec<(String, Vec<f64>)>,
     /// Engines.
@@ -244,6 +247,7 @@ pub fn run_sweep(
     let manifest = SweepManifest {
         scene: opts.scene.display().to_string(),
         sets: opts.sets.clone(),
+        resolved: base.clone(),
         axes: grid
             .axes
             .iter()
@@ -344,7 +348,7 @@ fn check_manifest(path: &Path, manifest: &SweepManifest) -> Result<(), StudyErro
         if &old != manifest {
             return Err(StudyError::Output {
                 path: path.display().to_string(),
-                message: "this directory holds a different sweep (scene, overrides, axes, engine or shard differ); use another --out or remove it".into(),
+                message: "this directory holds a different sweep (scene file or its contents, overrides, axes, engine or shard differ); use another --out or remove it".into(),
             });
         }
     }
