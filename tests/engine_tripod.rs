@@ -218,3 +218,30 @@ fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
     }
     assert!(checked > 1500, "only {checked} all-slip steps");
 }
+
+#[test]
+fn a_run_too_short_to_settle_is_flagged_not_steady() {
+    // At 250 µm and 140 Hz the tripod needs more than 10 cycles to reach its
+    // 50 mm/s: with 10 the last cycle is ~15 % short of model A and is
+    // flagged; with the shipped 20 it is steady and within 1 % (issue 3).
+    let path = scene_path("tripod.toml");
+    let fast = ["drive.amplitude=250e-6", "drive.frequency=140"];
+    let short = run_3d(
+        &scene("tripod.toml", &[fast[0], fast[1], "engine.cycles=10"]),
+        &path,
+        |_| {},
+    )
+    .unwrap()
+    .summary;
+    assert!(!short.steady);
+    assert!(
+        short.relative_error["mean_velocity"] < -0.05,
+        "{:?}",
+        short.relative_error
+    );
+    let long = run_3d(&scene("tripod.toml", &fast), &path, |_| {})
+        .unwrap()
+        .summary;
+    assert!(long.steady);
+    assert!(long.relative_error["mean_velocity"].abs() < 0.01);
+}

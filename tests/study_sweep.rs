@@ -131,6 +131,10 @@ fn both_engines_rows_equal_single_3d_runs() {
                 "{k}"
             );
         }
+        assert_eq!(
+            cell("3d_steady".into()),
+            if single.steady { "1" } else { "0" }
+        );
         let rom = single.rom.unwrap();
         assert_eq!(
             cell("rom_mean_velocity".into()),

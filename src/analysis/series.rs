@@ -33,6 +33,10 @@ pub struct ObservedSettling {
     pub worst_rate: f64,
     /// Sup-norm distance of each cycle from the last one, m/s.
     pub distances: Vec<f64>,
+    /// Whether the run ended in a steady cycle: the last two cycles differ
+    /// by at most `threshold` of the first cycle's distance from the last
+    /// (with fewer than three cycles there is nothing to compare: false).
+    pub steady: bool,
 }
 
 impl Series<'_> {
@@ -109,11 +113,13 @@ impl Series<'_> {
         ratios.sort_by(f64::total_cmp);
         let rate = ratios.get(ratios.len() / 2).copied().unwrap_or(0.0);
         let worst_rate = ratios.last().copied().unwrap_or(0.0);
+        let steady = cycles >= 3 && distances[cycles - 2] <= threshold * distances[0];
         ObservedSettling {
             cycles: kappa,
             rate,
             worst_rate,
             distances,
+            steady,
         }
     }
 }

@@ -19,6 +19,11 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
         return Ok(());
     }
     println!("piezostep compare — scene '{name}'");
+    if !report.summary.steady {
+        println!(
+            "  NOT STEADY: the 3-D run's last cycle is still a transient (raise engine.cycles)"
+        );
+    }
     for (k, v) in &c.keys {
         if let Some(r) = v.relative {
             println!("  {k:<26} 3-D vs ROM {:+.3} %", r * 100.0);

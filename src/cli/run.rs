@@ -87,6 +87,9 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
     if let Some(e) = &s.rom_error {
         println!("  (no ROM comparison: {e})");
     }
+    if !s.steady {
+        println!("  NOT STEADY: the last two cycles still differ; the figures describe a transient (raise engine.cycles)");
+    }
     println!(
         "  sinking {:.3} µm, yaw {:.2e} rad, lateral drift {:.3} µm, pitch {:.2e} rad",
         s.effects.sinking * 1e6,

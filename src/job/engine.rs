@@ -150,6 +150,11 @@ pub struct EngineSummary {
     pub contacts: Vec<ContactSummary>,
     /// 3-D-only effects.
     pub effects: Effects3d,
+    /// Whether the last cycle (the one summarised) is steady: the last two
+    /// cycles agree to `analysis.settling_threshold` of the first cycle's
+    /// distance. If not, the figures describe a transient: raise
+    /// `engine.cycles`.
+    pub steady: bool,
     /// Wall-clock time of the engine run, s.
     pub wall_time: f64,
 }
@@ -235,6 +240,7 @@ pub fn run_3d(
         model: setup.description.file.display().to_string(),
         dt: run.dt,
         steps: run.records.len() - 1,
+        steady: settling.steady,
         wall_time,
     };
     Ok(EngineReport {

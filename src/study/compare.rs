@@ -164,6 +164,9 @@ fn markdown(report: &EngineReport, c: &Comparison) -> String {
     if let Some(e) = &s.rom_error {
         md += &format!("\nNo ROM result: {e}\n");
     }
+    if !s.steady {
+        md += "\n**Not steady**: the 3-D run's last two cycles still differ by more than the settling threshold; the 3-D figures describe a transient (raise `engine.cycles`).\n";
+    }
     let e = &c.effects;
     md += &format!(
         "\n## What the 1-D model does not have\n\n\

@@ -5,8 +5,9 @@
 //! Output directory: `sweep.json` (the manifest: scene, overrides, axes,
 //! engine, shard) and `sweep.csv` with the columns `point` (grid index),
 //! one per varied key, then `rom_<key>`, `3d_<key>` and `rel_<key>`
-//! ((3-D − ROM)/|ROM|) for the nine summary keys, and `error` (why a point
-//! has no result). Rows are appended in completion order and sorted by
+//! ((3-D − ROM)/|ROM|) for the nine summary keys, `3d_steady` (1 if the 3-D
+//! run ended in a steady cycle, 0 if its figures describe a transient), and
+//! `error` (why a point has no result). Rows are appended in completion order and sorted by
 //! `point` when the shard is complete; a rerun with the same arguments
 //! keeps the finished rows and computes only the missing points.
 
@@ -141,6 +142,7 @@ pub fn header(grid: &Grid) -> Vec<String> {
     for prefix in ["rom", "3d", "rel"] {
         h.extend(summary_keys().iter().map(|k| format!("{prefix}_{k}")));
     }
+    h.push("3d_steady".into());
     h.push("error".into());
     h
 }
@@ -149,6 +151,7 @@ pub fn header(grid: &Grid) -> Vec<String> {
 struct Outcome {
     rom: Option<CoreSummary>,
     engine: Option<CoreSummary>,
+    steady: Option<bool>,
     relative: BTreeMap<String, f64>,
     error: Option<String>,
 }
@@ -157,6 +160,7 @@ fn evaluate(scene: &Scene, path: &Path, engine: EngineChoice) -> Outcome {
     let empty = |error: String| Outcome {
         rom: None,
         engine: None,
+        steady: None,
         relative: BTreeMap::new(),
         error: Some(error),
     };
@@ -165,6 +169,7 @@ fn evaluate(scene: &Scene, path: &Path, engine: EngineChoice) -> Outcome {
             Ok(r) => Outcome {
                 rom: Some(Summary::new(&r, "", "").core),
                 engine: None,
+                steady: None,
                 relative: BTreeMap::new(),
                 error: None,
             },
@@ -175,6 +180,7 @@ fn evaluate(scene: &Scene, path: &Path, engine: EngineChoice) -> Outcome {
                 let both = engine == EngineChoice::Both;
                 let s = r.summary;
                 Outcome {
+                    steady: Some(s.steady),
                     engine: Some(s.core),
                     rom: s.rom.filter(|_| both),
                     relative: if both {
@@ -211,6 +217,7 @@ fn row(grid: &Grid, i: usize, o: &Outcome) -> Vec<String> {
         keys.iter()
             .map(|k| format_value(o.relative.get(*k).copied())),
     );
+    r.push(o.steady.map_or(String::new(), |s| u8::from(s).to_string()));
     r.push(o.error.clone().unwrap_or_default().replace('\n', " "));
     r
 }
