@@ -23,7 +23,7 @@ fn engine(c: &mut Criterion) {
         let mut setup = engine_setup(&scene, &path).unwrap();
         setup.duration = 1.0 / scene.drive.frequency;
         let steps = (setup.duration / setup.solver.dt).round();
-        let (device, _) = scene_device(&scene).unwrap();
+        let (device, _) = scene_device(&scene, &path).unwrap();
         let mut group = c.benchmark_group(format!("one_cycle/{}", name.trim_end_matches(".toml")));
         group.sample_size(10);
         group.throughput(criterion::Throughput::Elements(steps as u64));

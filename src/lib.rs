@@ -8,6 +8,7 @@
 //!
 //! - [`waveform`]: the C³ 5th-order drive signal (MODEL §2);
 //! - [`poly`]: polynomials and exact root isolation used for event detection;
+//! - [`piezo`]: actuator tip dynamics, coupling, feedforward voltages;
 //! - [`rom`]: reduced-order models A and B and their integrators;
 //! - [`analysis`]: steady state, Poincaré maps, contraction, settling,
 //!   sticking sets, sensitivity (MODEL §5);
@@ -23,6 +24,7 @@ pub mod cli;
 pub mod engine;
 pub mod job;
 pub mod model;
+pub mod piezo;
 pub mod poly;
 pub mod record;
 pub mod rom;

@@ -28,7 +28,7 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
     let name = scene.display_name(&args.scene);
     let bar = progress_bar(args, scene.analysis.poincare_shifts as u64);
     bar.set_message("poincare");
-    let (device, _) = scene_device(&scene)?;
+    let (device, _) = scene_device(&scene, &args.scene)?;
     let (steady, _) = steady_metrics(&device, &scene)?;
     let (maps, region) = maps(&device, &scene, &steady, points, || bar.inc(1))?;
     bar.finish_and_clear();

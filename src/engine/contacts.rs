@@ -74,6 +74,17 @@ impl ContactTracker {
         self.stick[i]
     }
 
+    /// Sliding speed below which a contact counts as sticking, m/s.
+    pub fn v_tol(&self) -> f64 {
+        self.v_tol
+    }
+
+    /// Impose contact `i`'s state (a group decision, see
+    /// [`super::actuation`]).
+    pub fn set_stick(&mut self, i: usize, stick: bool) {
+        self.stick[i] = stick;
+    }
+
     /// Measure every driven contact after a step and advance its state.
     pub fn update(
         &mut self,

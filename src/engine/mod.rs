@@ -4,6 +4,8 @@
 //!
 //! - [`build`]: links → rigid bodies (links joined by fixed joints and
 //!   driven tips are merged), colliders, mass properties, the track;
+//! - [`actuation`]: each tip's motion: its waveform, or the voltage-driven
+//!   modal tip co-simulated with the contact forces;
 //! - [`hooks`]: [`PhysicsHooks`](rapier3d_f64::pipeline::PhysicsHooks) that
 //!   put each driven tip's velocity into the solver contacts
 //!   (`tangent_velocity`) and choose μ_s or μ_k per contact;
@@ -12,6 +14,7 @@
 //!
 //! The engine reads no TOML: [`EngineSetup`] is filled by [`crate::job`].
 
+pub mod actuation;
 pub mod build;
 pub mod contacts;
 pub mod hooks;
@@ -22,7 +25,8 @@ use crate::waveform::Waveform;
 
 pub use run::{run_engine, EngineRun, StepRecord};
 
-/// One driven joint: its tip moves along the joint axis with `drive`.
+/// One driven joint: its tip moves along the joint axis with `drive`, or
+/// under `dynamics` when voltage-driven.
 #[derive(Clone, Debug)]
 pub struct Actuator {
     /// Prismatic joint name in the URDF.
@@ -33,6 +37,8 @@ pub struct Actuator {
     pub friction_scale: f64,
     /// Multiplies the radius of this tip's spheres (1 = new, < 1 = worn down).
     pub radius_scale: f64,
+    /// Voltage-driven tip dynamics; `None` = the tip follows `drive` exactly.
+    pub dynamics: Option<actuation::TipDynamics>,
 }
 
 /// Solver settings for µm-scale motion (see [`run::integration_parameters`]).

@@ -2,6 +2,7 @@
 
 use super::build::{build_world, BuildError, LinkPlacement, World};
 use super::contacts::{ContactSample, ContactTracker};
+use super::actuation::TipDrives;
 use super::hooks::{TipContact, TipHooks};
 use super::EngineSetup;
 use nalgebra::Isometry3;
@@ -143,14 +144,27 @@ pub fn run_engine(
         let s = s * s * (3.0 - 2.0 * s);
         (normal * (1.0 - s) + gravity * s).normalize() * g
     };
+    let mut drives = TipDrives::new(setup);
+    let level = setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0;
+    let at_rest = vec![0.0; setup.actuators.len()];
     for k in 0..settle_steps {
-        let tips = tip_contacts(setup, &world, &tracker, &last, -1.0);
+        let mut tips = tip_contacts(setup, &world, &tracker, &last, &at_rest, &drives);
+        if k < settle_steps / 2 || level {
+            // Frictionless while the contacts load: otherwise the small
+            // slides of touch-down are locked in by static friction as a
+            // self-equilibrated pattern (measured on the tripod: ±0.04 N
+            // along y and ±0.05 N across, 70–90 % of μ_s N), which makes
+            // the legs break away one by one. Friction is on before the
+            // tilt is ramped in, so a tilted device is held from the start.
+            tips.iter_mut().for_each(|t| t.friction = 0.0);
+        }
         hooks.set(&tips);
         sim.step(&mut world, &params, settle_gravity(k + 1), &hooks);
         let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
         last = tracker.update(&world, &sim.narrow, &w, &params);
     }
     tracker.stick_touching(&last);
+    drives.start(setup, &world, &tracker, &last);
     let settled: [f64; 3] = world.bodies[world.moving].center_of_mass().into();
     let steps = (setup.duration / dt).round() as usize;
     let mut records = Vec::with_capacity(steps + 1);
@@ -163,11 +177,13 @@ pub fn run_engine(
         // Impose the tip velocity at the end of the step: the solver works on
         // end-of-step velocities (as the fixed-step reference does).
         let t_end = (k + 1) as f64 * dt;
-        let tips = tip_contacts(setup, &world, &tracker, &last, t_end);
+        let speeds = drives.speeds(setup, &world, &tracker, t_end);
+        let tips = tip_contacts(setup, &world, &tracker, &last, &speeds, &drives);
         hooks.set(&tips);
         sim.step(&mut world, &params, gravity, &hooks);
         let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
-        let samples = tracker.update(&world, &sim.narrow, &w, &params);
+        let mut samples = tracker.update(&world, &sim.narrow, &w, &params);
+        drives.measure(setup, &world, &mut tracker, &mut samples);
         let mut mask = 0u64;
         for (i, s) in samples.iter().enumerate() {
             touched[i] |= s.touching;
@@ -218,13 +234,16 @@ fn apply_preload(setup: &EngineSetup, world: &mut World) {
     }
 }
 
-/// What each driven collider imposes in the step ending at `t` (t < 0: at rest).
+/// What each driven collider imposes in the next step, its actuator's tip
+/// moving at `speeds[actuator]` along the axis (`drives` adds the group
+/// static friction of voltage-driven tips).
 fn tip_contacts(
     setup: &EngineSetup,
     world: &World,
     tracker: &ContactTracker,
     last: &[ContactSample],
-    t: f64,
+    speeds: &[f64],
+    drives: &TipDrives,
 ) -> Vec<TipContact> {
     world
         .driven
@@ -232,15 +251,17 @@ fn tip_contacts(
         .enumerate()
         .map(|(i, d)| {
             let a = &setup.actuators[d.actuator];
-            let speed = if t < 0.0 { 0.0 } else { a.drive.velocity(t) };
+            let speed = speeds[d.actuator];
             let axis = world.bodies[d.body].rotation() * Vector::new(d.axis.x, d.axis.y, d.axis.z);
             let sliding = Vector::from(last[i].sliding);
-            let slipping = !tracker.sticks(i) && sliding.length() > 0.0;
-            let mu = if slipping { setup.mu_k } else { setup.mu_s };
+            let (margin, breakaway) = drives.contact_terms(i);
+            let direction = breakaway.or((sliding.length() > 0.0).then(|| sliding.normalize()));
+            let slipping = !tracker.sticks(i) && direction.is_some();
+            let mu = if slipping { setup.mu_k } else { setup.mu_s * margin };
             TipContact {
                 velocity: axis * speed,
                 friction: mu * a.friction_scale,
-                slip: slipping.then(|| sliding.normalize()),
+                slip: direction.filter(|_| slipping),
             }
         })
         .collect()

@@ -4,7 +4,11 @@
 use super::{drive_waveform, run_rom, JobError, RomReport};
 use crate::analysis::series::{ObservedSettling, Series};
 use crate::analysis::{settling_estimate, CycleMetrics};
+use super::voltage::{self, ScenePlan};
+use crate::engine::actuation::TipDynamics;
 use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
+use crate::piezo::{Coupling, SampledSignal};
+use crate::rom::tip::VoltageInput;
 use crate::model::load_urdf;
 use crate::record::{CoreSummary, Summary};
 use crate::rom::GRAVITY;
@@ -20,15 +24,10 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
         "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
         path.display()
     )))?;
-    if scene.device == DeviceKind::Tripod && scene.tripod.tip == TipMode::Voltage {
-        return Err(JobError::Engine(format!(
-            "{}: tripod.tip = \"voltage\" is not available in the 3-D engine yet; use \"kinematic\"",
-            path.display()
-        )));
-    }
     let model = path.parent().unwrap_or(Path::new(".")).join(&e.model);
     let description = load_urdf(&model)?;
     let drive = drive_waveform(scene)?;
+    let tips = TipPlan::of(scene, path)?;
     let actuators = e
         .actuators
         .iter()
@@ -40,6 +39,7 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
                 (None, DeviceKind::Stage) => i as u32 + 1,
             };
             Actuator {
+                dynamics: tips.dynamics(scene, i, signal as usize - 1),
                 joint: joint.clone(),
                 drive: if signal == 2 {
                     drive.with_phase(scene.drive.phase)
@@ -78,6 +78,74 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
             contact_damping: e.contact_damping,
         },
     })
+}
+
+/// The voltage-driven tips of a scene: which actuators, and the inputs
+/// (computed once for all of them).
+struct TipPlan {
+    modes: Vec<TipMode>,
+    plan: Option<ScenePlan>,
+    /// Per signal: the played voltage and the coupled-in cross motion.
+    signals: Vec<(SampledSignal, Option<[SampledSignal; 2]>)>,
+}
+
+impl TipPlan {
+    fn of(scene: &Scene, path: &Path) -> Result<Self, JobError> {
+        let e = scene.engine.as_ref().expect("engine section checked");
+        let default = match scene.device {
+            DeviceKind::Tripod => scene.tripod.tip,
+            DeviceKind::Stage => scene.stage.tip,
+        };
+        let modes = e.tips.clone().unwrap_or(vec![default; e.actuators.len()]);
+        if !modes.contains(&TipMode::Voltage) {
+            return Ok(TipPlan {
+                modes,
+                plan: None,
+                signals: Vec::new(),
+            });
+        }
+        let plan = voltage::plan_inputs(scene, path, voltage::input_name(scene))?;
+        let period = 1.0 / scene.drive.frequency;
+        let per_step = (period / e.dt).round().max(1.0) as usize;
+        let played: Vec<SampledSignal> = plan
+            .inputs
+            .iter()
+            .map(|input| match input {
+                VoltageInput::Sampled(s) => s.clone(),
+                // The ideal continuous input, exact at every engine step.
+                VoltageInput::Continuous(c) => {
+                    SampledSignal::sample(period, per_step, |t| c.voltage(t))
+                }
+            })
+            .collect();
+        let cross = match plan.plant.coupling {
+            Coupling::None => vec![None; played.len()],
+            _ => plan.plant.cross_motion(&played).into_iter().map(Some).collect(),
+        };
+        Ok(TipPlan {
+            modes,
+            signals: played.into_iter().zip(cross).collect(),
+            plan: Some(plan),
+        })
+    }
+
+    /// Dynamics of actuator `i` on signal index `signal` (`None` if kinematic).
+    fn dynamics(&self, scene: &Scene, i: usize, signal: usize) -> Option<TipDynamics> {
+        if self.modes[i] != TipMode::Voltage {
+            return None;
+        }
+        let (volts, cross) = self.signals[signal].clone();
+        let model = match scene.device {
+            DeviceKind::Tripod => voltage::leg_model(scene),
+            DeviceKind::Stage => voltage::stack_model(scene, signal),
+        };
+        Some(TipDynamics {
+            model,
+            volts,
+            cross,
+            signal,
+        })
+    }
 }
 
 /// The stage's preload springs: `stage.preload` is the vertical load on each

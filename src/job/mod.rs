@@ -3,6 +3,7 @@
 //! `poincare`); [`engine`] holds the 3-D job (`piezostep run`).
 
 pub mod engine;
+pub mod voltage;
 
 use crate::analysis::{
     self, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState, StickingSets,
@@ -11,9 +12,9 @@ use crate::rom::stage::{half_period_velocity, stage_system, StageParams};
 use crate::rom::stepper::{
     position_oscillation_bound, stepper_system, velocity_oscillation_bound, StepperParams,
 };
-use crate::rom::tip::{InputKind, TipModel, VoltageInput, VoltageStepper};
+use crate::rom::tip::{VoltageInput, VoltageStepper};
 use crate::rom::{Device, IntegrationError};
-use crate::scene::{DeviceKind, InputName, Scene, SceneError, TipMode};
+use crate::scene::{DeviceKind, Scene, SceneError, TipMode};
 use crate::waveform::{Waveform, WaveformError};
 use serde::Serialize;
 use std::path::Path;
@@ -77,18 +78,6 @@ pub fn stage_params(scene: &Scene) -> Result<StageParams, WaveformError> {
     })
 }
 
-/// The leg model of a tripod scene.
-pub fn tip_model(scene: &Scene) -> TipModel {
-    let l = &scene.tripod.leg;
-    TipModel {
-        omega: l.omega,
-        zeta: l.zeta,
-        k1: l.k1,
-        k2: l.k2,
-        k3: l.k3,
-    }
-}
-
 /// Build the device of `plant`. A voltage-driven tripod plays `input` (the
 /// feedforward of the nominal scene, held fixed in the sensitivity study).
 pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Device, JobError> {
@@ -96,7 +85,7 @@ pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Devic
         (DeviceKind::Tripod, Some(input)) if plant.tripod.tip == TipMode::Voltage => {
             Ok(Device::Voltage(Box::new(VoltageStepper::new(
                 stepper_params(plant)?,
-                tip_model(plant),
+                voltage::leg_model(plant),
                 input.clone(),
             ))))
         }
@@ -105,39 +94,18 @@ pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Devic
     }
 }
 
-/// The device of a scene with its own nominal feedforward input.
-pub fn scene_device(scene: &Scene) -> Result<(Device, Option<VoltageInput>), JobError> {
+/// The device of a scene (at `path`) with its own nominal feedforward
+/// input. Model B has no tip dynamics: a voltage-driven stage's reduced
+/// model has its tips on the desired waveform (what the inputs aim at).
+pub fn scene_device(scene: &Scene, path: &Path) -> Result<(Device, Option<VoltageInput>), JobError> {
     let input = match (scene.device, scene.tripod.tip) {
-        (DeviceKind::Tripod, TipMode::Voltage) => Some(voltage_input(scene)?),
+        (DeviceKind::Tripod, TipMode::Voltage) => {
+            let plan = voltage::plan_inputs(scene, path, scene.tripod.input)?;
+            plan.inputs.into_iter().next()
+        }
         _ => None,
     };
     Ok((build_device(scene, input.as_ref())?, input))
-}
-
-/// The feedforward voltage for a tripod scene, from its nominal values:
-/// `V_friction` uses the steady cycle of the prescribed-tip model.
-pub fn voltage_input(nominal: &Scene) -> Result<VoltageInput, JobError> {
-    let params = stepper_params(nominal)?;
-    let kind = match nominal.tripod.input {
-        InputName::Dc => InputKind::Dc,
-        InputName::Inverse => InputKind::Inverse,
-        InputName::InverseFriction => InputKind::InverseFriction,
-    };
-    let steady = if kind == InputKind::InverseFriction {
-        let device = Device::Prescribed(stepper_system(&params));
-        let sim = &nominal.simulation;
-        let s = analysis::from_rest(
-            &device,
-            sim.max_cycles,
-            sim.steady_tolerance,
-            sim.samples_per_cycle,
-        )?;
-        let v = s.velocity(0.0);
-        Some(device.simulate(0.0, device.period(), v, None)?)
-    } else {
-        None
-    };
-    Ok(VoltageInput::new(kind, &params, tip_model(nominal), steady))
 }
 
 /// Analytic reference values the run can be compared with.
@@ -280,7 +248,7 @@ pub fn run_rom(
     path: &Path,
     mut progress: impl FnMut(&str),
 ) -> Result<RomReport, JobError> {
-    let (device, input) = scene_device(scene)?;
+    let (device, input) = scene_device(scene, path)?;
     progress("steady state");
     let (steady, metrics) = steady_metrics(&device, scene)?;
     let (maps, region) = maps(

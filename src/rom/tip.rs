@@ -13,7 +13,7 @@
 //! While the sphere sticks, `ẏ_b = −ẏ_p` and `F = −M_t ÿ_p − F_ext`, so the
 //! tip equation becomes `(1 + K₁ + K₂M_t/3) ÿ_p = −2ζ₁ω₁ẏ_p − ω₁²y_p −
 //! K₂F_ext/3 + K₃V`: the leg carries the body's inertia. The factor in
-//! front must be positive ([`TipModel::stick_mass_factor`]).
+//! front must be positive ([`stick_mass_factor`]).
 
 use super::events::IntegrationError;
 use super::ode::{dopri5_step, error_norm};
@@ -21,44 +21,13 @@ use super::stepper::{stepper_system, StepperParams};
 use super::system::{ContactState, FrictionSystem};
 use super::trajectory::{BodyState, IntegratedStep, Motion, Segment, Trajectory};
 use crate::poly::{illinois, Bracket};
+use crate::piezo::{SampledSignal, TipModel};
 use crate::waveform::Waveform;
 
-/// First bending mode of a bimorph leg (mode shape normalised so `Y₁(L) = 1`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TipModel {
-    /// Natural frequency ω₁, rad/s.
-    pub omega: f64,
-    /// Damping ratio ζ₁.
-    pub zeta: f64,
-    /// Body-acceleration coupling K₁ (dimensionless).
-    pub k1: f64,
-    /// Tip-force coupling K₂, 1/kg.
-    pub k2: f64,
-    /// Voltage gain K₃, m/(V s²).
-    pub k3: f64,
-}
-
-impl TipModel {
-    /// Static gain `K_DC = K₃/ω₁²`, m/V.
-    pub fn dc_gain(&self) -> f64 {
-        self.k3 / (self.omega * self.omega)
-    }
-
-    /// `1 + K₁ + K₂ M_t/3`: the tip's effective inertia factor while the body
-    /// sticks to it. Must be positive for the stick phase to be well posed.
-    pub fn stick_mass_factor(&self, total_mass: f64) -> f64 {
-        1.0 + self.k1 + self.k2 * total_mass / 3.0
-    }
-
-    /// Tip acceleration from the modal equation given the body acceleration,
-    /// the friction force on the body (all three legs) and the voltage.
-    fn free_accel(&self, tip: (f64, f64), body_accel: f64, friction: f64, volts: f64) -> f64 {
-        let (y, v) = tip;
-        -2.0 * self.zeta * self.omega * v - self.omega * self.omega * y
-            + self.k1 * body_accel
-            + self.k2 * friction / 3.0
-            + self.k3 * volts
-    }
+/// `1 + K₁ + K₂ M_t/3`: the leg tip's effective inertia factor while the
+/// body sticks to it. Must be positive for the stick phase to be well posed.
+pub fn stick_mass_factor(tip: &TipModel, total_mass: f64) -> f64 {
+    1.0 + tip.accel_gain + tip.force_gain * total_mass / 3.0
 }
 
 /// Which feedforward voltage drives the legs (MODEL §3).
@@ -74,9 +43,38 @@ pub enum InputKind {
 }
 
 /// A periodic voltage computed once from nominal parameters and then held
-/// fixed (so that a plant with perturbed parameters sees the same input).
+/// fixed (so that a plant with perturbed parameters sees the same input):
+/// either the ideal continuous feedforward or samples played by a DAC.
 #[derive(Clone, Debug)]
-pub struct VoltageInput {
+pub enum VoltageInput {
+    /// Evaluated exactly at any time (an ideal, infinitely fast DAC).
+    Continuous(ContinuousInput),
+    /// One period of DAC samples, linearly interpolated.
+    Sampled(SampledSignal),
+}
+
+impl VoltageInput {
+    /// Voltage at time `t`, V.
+    pub fn voltage(&self, t: f64) -> f64 {
+        match self {
+            VoltageInput::Continuous(c) => c.voltage(t),
+            VoltageInput::Sampled(s) => s.at(t),
+        }
+    }
+
+    /// The next time after `t` at which the voltage may jump or kink (the
+    /// integrator steps to it), s.
+    pub fn next_discontinuity(&self, t: f64) -> f64 {
+        match self {
+            VoltageInput::Continuous(c) => c.next_discontinuity(t),
+            VoltageInput::Sampled(s) => s.next_sample_after(t),
+        }
+    }
+}
+
+/// The continuous feedforward of MODEL §3 for one leg.
+#[derive(Clone, Debug)]
+pub struct ContinuousInput {
     kind: InputKind,
     desired: Waveform,
     nominal: TipModel,
@@ -84,7 +82,7 @@ pub struct VoltageInput {
     steady: Option<Trajectory>,
 }
 
-impl VoltageInput {
+impl ContinuousInput {
     /// Input of kind `kind` for the desired deflection of `params.drive`,
     /// inverting the nominal tip model `nominal`. `V_friction` uses the
     /// steady cycle of the nominal prescribed-tip model, `steady` (one period
@@ -95,7 +93,7 @@ impl VoltageInput {
         nominal: TipModel,
         steady: Option<Trajectory>,
     ) -> Self {
-        VoltageInput {
+        ContinuousInput {
             kind,
             desired: params.drive,
             nominal,
@@ -125,8 +123,7 @@ impl VoltageInput {
     }
 
     fn v_piezo(&self, y: f64, v: f64, a: f64) -> f64 {
-        let m = &self.nominal;
-        (a + 2.0 * m.zeta * m.omega * v + m.omega * m.omega * y) / m.k3
+        self.nominal.inverse_voltage(y, v, a)
     }
 
     /// `V_friction = −(K₁ ÿ_b + K₂ F/3)/K₃` from the nominal steady cycle.
@@ -137,7 +134,7 @@ impl VoltageInput {
         let local = t.rem_euclid(self.desired.period());
         let accel = steady.state(local).a;
         let friction = steady.friction_forces(local)[0];
-        -(self.nominal.k1 * accel + self.nominal.k2 * friction / 3.0) / self.nominal.k3
+        self.nominal.load_voltage(accel, friction / 3.0)
     }
 
     /// The next time after `t` at which the voltage may jump (a switch of
@@ -222,7 +219,7 @@ impl VoltageStepper {
                 let body_accel = (friction + sys.external_force) / mass;
                 let tip_accel = self
                     .tip
-                    .free_accel((x[2], x[3]), body_accel, friction, volts);
+                    .accel((x[2], x[3]), body_accel, friction / 3.0, volts);
                 ([x[1], body_accel, x[3], tip_accel], friction)
             }
             Mode::Stick => {
@@ -237,9 +234,9 @@ impl VoltageStepper {
         let m = &self.tip;
         let drive = -2.0 * m.zeta * m.omega * x[3]
             - m.omega * m.omega * x[2]
-            - m.k2 * sys.external_force / 3.0
-            + m.k3 * self.input.voltage(t);
-        drive / m.stick_mass_factor(self.plant.total_mass)
+            - m.force_gain * sys.external_force / 3.0
+            + m.voltage_gain * self.input.voltage(t);
+        drive / stick_mass_factor(m, self.plant.total_mass)
     }
 
     /// Event function of a mode: crosses zero at a switch.

@@ -84,7 +84,8 @@ fn parse_tree(text: &str, path: &Path) -> Result<Value, SceneError> {
 
 /// `extends = "BASE.toml"`: the scene is its base (read relative to the
 /// scene file) with the scene's own keys laid over it, table by table. The
-/// base's `engine.model` is re-anchored so it still names the same file.
+/// base's file names (`engine.model`, `voltage.file`, `voltage.frf`) are
+/// re-anchored so they still name the same files.
 fn with_base(mut tree: Value, path: &Path, depth: usize) -> Result<Value, SceneError> {
     let Some(base) = tree.as_table_mut().and_then(|t| t.remove("extends")) else {
         return Ok(tree);
@@ -108,11 +109,13 @@ fn with_base(mut tree: Value, path: &Path, depth: usize) -> Result<Value, SceneE
         source,
     })?;
     let mut base_tree = with_base(parse_tree(&text, &base_path)?, &base_path, depth + 1)?;
-    let model = base_tree.get_mut("engine").and_then(|e| e.get_mut("model"));
-    if let Some(Value::String(m)) = model {
-        if Path::new(m.as_str()).is_relative() {
-            let anchored = base_rel.parent().unwrap_or(Path::new("")).join(m.as_str());
-            *m = anchored.to_string_lossy().into_owned();
+    for (table, key) in [("engine", "model"), ("voltage", "file"), ("voltage", "frf")] {
+        let file = base_tree.get_mut(table).and_then(|e| e.get_mut(key));
+        if let Some(Value::String(m)) = file {
+            if Path::new(m.as_str()).is_relative() {
+                let anchored = base_rel.parent().unwrap_or(Path::new("")).join(m.as_str());
+                *m = anchored.to_string_lossy().into_owned();
+            }
         }
     }
     overlay(&mut base_tree, tree);

@@ -47,6 +47,9 @@ pub struct Scene {
     /// Position scanning (`piezostep scan`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scan: Option<Scan>,
+    /// Voltage inputs (voltage-driven tips).
+    #[serde(default)]
+    pub voltage: Voltage,
     /// The sweep `piezostep sweep` runs when given no `--vary` (study scenes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub study: Option<Study>,
@@ -96,6 +99,10 @@ pub struct Engine {
     /// tripod (one signal), 1, 2, … for the stage.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub signals: Option<Vec<u32>>,
+    /// Tip model per actuator, "kinematic" or "voltage"; omitted = the
+    /// device's `tip` for all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tips: Option<Vec<TipMode>>,
     /// Time step, s (at most T/200 of the drive period).
     pub dt: f64,
     /// Drive cycles simulated; the last one is analysed.
@@ -209,7 +216,7 @@ pub enum TipMode {
     Voltage,
 }
 
-/// Feedforward input for voltage-driven tips.
+/// Feedforward input for voltage-driven tips (`tripod.input`, `stage.input`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 pub enum InputName {
     /// `V_DC = y_p/K_DC`.
@@ -221,6 +228,12 @@ pub enum InputName {
     /// `V_piezo + V_friction`.
     #[serde(rename = "inverse+friction")]
     InverseFriction,
+    /// The optimal inverse with coupling (MODEL §4).
+    #[serde(rename = "optimal")]
+    Optimal,
+    /// Samples from `voltage.file` (e.g. written by `piezostep feedforward`).
+    #[serde(rename = "file")]
+    File,
 }
 
 /// Tripod T-body stepper (MODEL §1A).
@@ -291,6 +304,12 @@ pub struct Stage {
     /// stage's weight normal to the track each.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub preload: Option<[f64; 2]>,
+    /// Tip motion: "kinematic" (prescribed) or "voltage" (stack dynamics).
+    pub tip: TipMode,
+    /// Feedforward input when `tip = "voltage"`.
+    pub input: InputName,
+    /// First resonance of each stack (MODEL §1B).
+    pub stack: Stack,
 }
 
 impl Default for Stage {
@@ -299,6 +318,107 @@ impl Default for Stage {
             mass: 0.006,
             contact_angle: 0.908,
             preload: None,
+            tip: TipMode::Kinematic,
+            input: InputName::Optimal,
+            stack: Stack::default(),
+        }
+    }
+}
+
+/// First resonance of the two stacks (MODEL §1B, §4:
+/// `ÿ_i + 2ζω ẏ_i + ω² y_i = K₁ F_i + K₂ V_i`).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Stack {
+    /// Natural frequency of each stack [ω₁, ω₂], rad/s.
+    pub omega: [f64; 2],
+    /// Damping ratio ζ.
+    pub zeta: f64,
+    /// Static gain K_DC = K₂/ω², m/V.
+    pub dc_gain: f64,
+    /// Tip-force coupling K₁ (1 / effective tip mass), 1/kg; F is the
+    /// friction force the stage exerts on the tip.
+    pub force_gain: f64,
+}
+
+impl Default for Stack {
+    fn default() -> Self {
+        Stack {
+            omega: [2.0 * std::f64::consts::PI * 4147.0, 2.0 * std::f64::consts::PI * 6150.0],
+            zeta: 0.0159,
+            dc_gain: 10f64.powf(-18.76 / 20.0) * 1e-6,
+            force_gain: 1.0e3,
+        }
+    }
+}
+
+/// Voltage inputs of voltage-driven tips (both devices): DAC, limits,
+/// coupling between the actuators and the optimal inverse's settings.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Voltage {
+    /// DAC sample rate, Hz; rounded to a whole number of samples per
+    /// period. 0 = the ideal continuous input (dc/inverse/inverse+friction
+    /// on the tripod only).
+    pub dac_rate: f64,
+    /// Allowed input range [min, max], V; omitted = unlimited.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub range: Option<[f64; 2]>,
+    /// Clip inputs to `range` (otherwise out-of-range inputs are only reported).
+    pub clip: bool,
+    /// Input CSV for `input = "file"` (relative to the scene): `time_s,
+    /// v1_V[, v2_V]`, one period.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+    /// Parametric coupling between the two stacks [κ₁₂, κ₂₁]:
+    /// `G_ij = κ_ij (w/ω_j)² G_jj`.
+    pub coupling: [f64; 2],
+    /// Measured 2×2 frequency response CSV (relative to the scene); replaces
+    /// `coupling` and is what the optimal inverse is designed from.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frf: Option<String>,
+    /// Optimal inverse settings.
+    pub optimal: Optimal,
+}
+
+impl Default for Voltage {
+    fn default() -> Self {
+        Voltage {
+            dac_rate: 200e3,
+            range: None,
+            clip: false,
+            file: None,
+            coupling: [0.0, 0.0],
+            frf: None,
+            optimal: Optimal::default(),
+        }
+    }
+}
+
+/// The optimal inverse's weights and window (MODEL §4).
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Optimal {
+    /// Tracking weight gain K (for µm and µm/V).
+    pub q_gain: f64,
+    /// ω_c/2π: weight corner and tracking cut-off, Hz.
+    pub cutoff: f64,
+    /// Periods of zero trajectory before the drive (pre-actuation).
+    pub pre_periods: usize,
+    /// Periods of desired trajectory in the window (odd: the central one is played).
+    pub periods: usize,
+    /// Periods of zero trajectory after it (post-actuation).
+    pub post_periods: usize,
+}
+
+impl Default for Optimal {
+    fn default() -> Self {
+        Optimal {
+            q_gain: 1e5,
+            cutoff: 3000.0,
+            pre_periods: 20,
+            periods: 11,
+            post_periods: 20,
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Physical validation of a typed scene. Each rule states what is allowed.
 
 use super::load::SceneError;
-use super::schema::{DeviceKind, Engine, Scene, TipMode};
+use super::schema::{DeviceKind, Engine, InputName, Scene, TipMode};
 use crate::waveform::{Waveform, WaveformError};
 use std::path::Path;
 
@@ -98,6 +98,9 @@ impl Scene {
             DeviceKind::Stage => self.validate_stage(&c),
         }?;
         self.validate_numerics(&c)?;
+        if self.voltage_driven() {
+            self.validate_voltage(&c)?;
+        }
         if let Some(s) = &self.scan {
             c.positive("scan.y_trans", s.y_trans, "m")?;
             c.count("scan.legs", s.legs, 1)?;
@@ -180,6 +183,94 @@ impl Scene {
                 "at least one actuator carrying load",
             )?;
         }
+        if s.tip == TipMode::Voltage {
+            let k = &s.stack;
+            for (i, w) in k.omega.iter().enumerate() {
+                c.positive(&format!("stage.stack.omega[{i}]"), *w, "rad/s")?;
+            }
+            c.check("stage.stack.zeta", k.zeta, k.zeta >= 0.0, "a damping ratio ≥ 0")?;
+            c.positive("stage.stack.dc_gain", k.dc_gain, "m/V")?;
+            c.check(
+                "stage.stack.force_gain",
+                k.force_gain,
+                k.force_gain >= 0.0,
+                "1/(effective tip mass) ≥ 0, 1/kg",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Whether any tip is voltage-driven (device-wide or per actuator).
+    pub fn voltage_driven(&self) -> bool {
+        let device = match self.device {
+            DeviceKind::Tripod => self.tripod.tip,
+            DeviceKind::Stage => self.stage.tip,
+        };
+        let per_actuator = self.engine.as_ref().and_then(|e| e.tips.as_ref());
+        device == TipMode::Voltage
+            || per_actuator.is_some_and(|t| t.contains(&TipMode::Voltage))
+    }
+
+    fn validate_voltage(&self, c: &Checker) -> Result<(), SceneError> {
+        let v = &self.voltage;
+        let period = 1.0 / self.drive.frequency;
+        let input = match self.device {
+            DeviceKind::Tripod => self.tripod.input,
+            DeviceKind::Stage => self.stage.input,
+        };
+        if v.dac_rate == 0.0 {
+            c.check(
+                "voltage.dac_rate",
+                v.dac_rate,
+                self.device == DeviceKind::Tripod
+                    && !matches!(input, InputName::Optimal | InputName::File),
+                "> 0 Hz (0 = continuous input: tripod with dc, inverse or inverse+friction only)",
+            )?;
+        } else {
+            c.check(
+                "voltage.dac_rate",
+                v.dac_rate,
+                v.dac_rate * period >= 64.0 && v.dac_rate <= 1e8,
+                &format!(
+                    "at least 64 samples per drive period ({:e} Hz at {} Hz) and at most 1e8 Hz",
+                    64.0 / period,
+                    self.drive.frequency
+                ),
+            )?;
+        }
+        if let Some([lo, hi]) = v.range {
+            c.check(
+                "voltage.range",
+                hi - lo,
+                lo.is_finite() && hi > lo,
+                "[min, max] with min < max, V",
+            )?;
+        }
+        for (i, k) in v.coupling.iter().enumerate() {
+            c.check(
+                &format!("voltage.coupling[{i}]"),
+                *k,
+                k.abs() < 1.0,
+                "a coupling factor with |κ| < 1",
+            )?;
+        }
+        let o = &v.optimal;
+        c.positive("voltage.optimal.q_gain", o.q_gain, "")?;
+        c.positive("voltage.optimal.cutoff", o.cutoff, "Hz")?;
+        c.check(
+            "voltage.optimal.periods",
+            o.periods as f64,
+            o.periods % 2 == 1,
+            "an odd number of periods (the central one is played)",
+        )?;
+        if input == InputName::File && v.file.is_none() {
+            return Err(SceneError::Invalid {
+                path: c.path.to_path_buf(),
+                key: "voltage.file".into(),
+                value: "(missing)".into(),
+                allowed: "a CSV of time_s, v1_V[, v2_V] over one period when input = \"file\"".into(),
+            });
+        }
         Ok(())
     }
 
@@ -255,6 +346,14 @@ impl Scene {
                     )?;
                 }
             }
+        }
+        if let Some(tips) = &e.tips {
+            c.check(
+                "engine.tips",
+                tips.len() as f64,
+                tips.len() == n,
+                &format!("one of \"kinematic\" or \"voltage\" per actuator ({n})"),
+            )?;
         }
         if let Some(sig) = &e.signals {
             c.check(

@@ -23,7 +23,7 @@ pub fn scene(name: &str, sets: &[&str]) -> Scene {
 /// Device, steady state and metrics of a shipped scene with overrides.
 pub fn steady(name: &str, sets: &[&str]) -> (Device, SteadyState, CycleMetrics) {
     let sc = scene(name, sets);
-    let (device, _) = scene_device(&sc).expect("device builds");
+    let (device, _) = scene_device(&sc, &scene_path(name)).expect("device builds");
     let (s, m) = steady_metrics(&device, &sc).expect("simulation runs");
     assert!(s.converged, "{name} {sets:?} did not reach a steady state");
     (device, s, m)

@@ -1,0 +1,261 @@
+//! Scene → voltage inputs: the actuators as a linear plant, the desired tip
+//! motions, the steady friction load for `V_friction`, and the feedforward
+//! the scene asks for (computed, or read from `voltage.file`), checked
+//! against the actuators' input range.
+
+use super::{drive_waveform, stage_params, stepper_params, JobError};
+use crate::analysis;
+use crate::piezo::feedforward::OptimalSettings;
+use crate::piezo::signal::{apply_limits, read_voltage_csv};
+use crate::piezo::{
+    feedforward, ActuatorPlant, Coupling, FrfTable, LimitReport, Method, SampledSignal,
+    SteadyLoad, TipModel,
+};
+use crate::rom::stage::stage_system;
+use crate::rom::stepper::stepper_system;
+use crate::rom::tip::{ContinuousInput, InputKind, VoltageInput};
+use crate::rom::Device;
+use crate::scene::{DeviceKind, InputName, Scene, TipMode};
+use crate::waveform::Waveform;
+use std::path::Path;
+
+/// The bimorph leg model of a tripod scene.
+pub fn leg_model(scene: &Scene) -> TipModel {
+    let l = &scene.tripod.leg;
+    TipModel {
+        omega: l.omega,
+        zeta: l.zeta,
+        accel_gain: l.k1,
+        force_gain: l.k2,
+        voltage_gain: l.k3,
+    }
+}
+
+/// Stack `i`'s model of a stage scene.
+pub fn stack_model(scene: &Scene, i: usize) -> TipModel {
+    let s = &scene.stage.stack;
+    let omega = s.omega[i];
+    TipModel {
+        omega,
+        zeta: s.zeta,
+        accel_gain: 0.0,
+        force_gain: s.force_gain,
+        voltage_gain: s.dc_gain * omega * omega,
+    }
+}
+
+/// Whether the device's tips are voltage-driven (`tripod.tip`/`stage.tip`).
+pub fn voltage_driven(scene: &Scene) -> bool {
+    match scene.device {
+        DeviceKind::Tripod => scene.tripod.tip == TipMode::Voltage,
+        DeviceKind::Stage => scene.stage.tip == TipMode::Voltage,
+    }
+}
+
+/// The scene's input method.
+pub fn input_name(scene: &Scene) -> InputName {
+    match scene.device {
+        DeviceKind::Tripod => scene.tripod.input,
+        DeviceKind::Stage => scene.stage.input,
+    }
+}
+
+/// The actuators (one per signal) as a linear plant, with the coupling the
+/// scene gives (parameters, or the measured table `voltage.frf`).
+pub fn actuator_plant(scene: &Scene, path: &Path) -> Result<ActuatorPlant, JobError> {
+    let v = &scene.voltage;
+    Ok(match scene.device {
+        DeviceKind::Tripod => ActuatorPlant {
+            tips: vec![leg_model(scene)],
+            coupling: Coupling::None,
+        },
+        DeviceKind::Stage => ActuatorPlant {
+            tips: vec![stack_model(scene, 0), stack_model(scene, 1)],
+            coupling: match &v.frf {
+                Some(f) => Coupling::Measured(
+                    FrfTable::read(&relative_to(path, f)).map_err(file_error("voltage.frf"))?,
+                ),
+                None if v.coupling == [0.0, 0.0] => Coupling::None,
+                None => Coupling::Inertial(v.coupling),
+            },
+        },
+    })
+}
+
+fn relative_to(scene_path: &Path, file: &str) -> std::path::PathBuf {
+    scene_path.parent().unwrap_or(Path::new(".")).join(file)
+}
+
+fn file_error(key: &'static str) -> impl Fn(crate::piezo::signal::SignalFileError) -> JobError {
+    move |e| JobError::Engine(format!("{key}: {e}"))
+}
+
+/// Desired tip deflection per signal (signal 2 shifted by the phase).
+pub fn desired_motion(scene: &Scene) -> Result<Vec<Waveform>, JobError> {
+    let drive = drive_waveform(scene)?;
+    Ok(match scene.device {
+        DeviceKind::Tripod => vec![drive],
+        DeviceKind::Stage => vec![drive, drive.with_phase(scene.drive.phase)],
+    })
+}
+
+/// DAC samples per period: `voltage.dac_rate · T`, rounded.
+pub fn dac_samples(scene: &Scene) -> usize {
+    (scene.voltage.dac_rate / scene.drive.frequency).round() as usize
+}
+
+/// The steady load of the prescribed-tip model over one period, per
+/// signal: the tripod's body acceleration and the force on one leg
+/// (MODEL §3: `K₂ F/3`); each stack's reaction to the stage's friction.
+pub fn steady_loads(scene: &Scene, samples: usize) -> Result<Vec<SteadyLoad>, JobError> {
+    let device = match scene.device {
+        DeviceKind::Tripod => Device::Prescribed(stepper_system(&stepper_params(scene)?)),
+        DeviceKind::Stage => Device::Prescribed(stage_system(&stage_params(scene)?)),
+    };
+    let sim = &scene.simulation;
+    let s = analysis::from_rest(
+        &device,
+        sim.max_cycles,
+        sim.steady_tolerance,
+        sim.samples_per_cycle,
+    )?;
+    let period = device.period();
+    let cycle = device.simulate(0.0, period, s.velocity(0.0), None)?;
+    let sample = |f: &dyn Fn(f64) -> f64| SampledSignal::sample(period, samples, f);
+    Ok(match scene.device {
+        DeviceKind::Tripod => vec![SteadyLoad {
+            body_accel: sample(&|t| cycle.state(t).a),
+            force: sample(&|t| cycle.friction_forces(t)[0] / 3.0),
+        }],
+        DeviceKind::Stage => (0..2)
+            .map(|i| SteadyLoad {
+                body_accel: sample(&|_| 0.0),
+                force: sample(&|t| -cycle.friction_forces(t)[i]),
+            })
+            .collect(),
+    })
+}
+
+/// The voltages a scene plays, one per signal, and how they were made.
+#[derive(Clone, Debug)]
+pub struct ScenePlan {
+    /// The inputs as the ROM plays them.
+    pub inputs: Vec<VoltageInput>,
+    /// The linear plant the inputs were designed for.
+    pub plant: ActuatorPlant,
+    /// Desired tip motion per signal.
+    pub desired: Vec<Waveform>,
+    /// Input-range checks (empty without `voltage.range`).
+    pub limits: Vec<LimitReport>,
+    /// Optimal inverse: distance of the played period from the exact
+    /// periodic solution (pre/post-actuation check).
+    pub window_error: Option<f64>,
+}
+
+/// The feedforward method for an input name (`None` for `file`).
+pub fn method_of(name: InputName) -> Option<Method> {
+    match name {
+        InputName::Dc => Some(Method::Dc),
+        InputName::Inverse => Some(Method::Inverse),
+        InputName::InverseFriction => Some(Method::InverseFriction),
+        InputName::Optimal => Some(Method::Optimal),
+        InputName::File => None,
+    }
+}
+
+/// Compute (or read) the voltages of `scene` with input `name`, from its
+/// nominal parameters.
+pub fn plan_inputs(scene: &Scene, path: &Path, name: InputName) -> Result<ScenePlan, JobError> {
+    let plant = actuator_plant(scene, path)?;
+    let desired = desired_motion(scene)?;
+    let v = &scene.voltage;
+    if v.dac_rate == 0.0 {
+        return continuous_plan(scene, name, plant, desired);
+    }
+    let samples = dac_samples(scene);
+    let period = desired[0].period();
+    let (mut signals, window_error) = match method_of(name) {
+        None => {
+            let file = v.file.as_deref().ok_or_else(|| {
+                JobError::Engine(format!(
+                    "{}: input = \"file\" needs voltage.file (a CSV time_s, v1_V[, v2_V])",
+                    path.display()
+                ))
+            })?;
+            let s = read_voltage_csv(&relative_to(path, file), period, plant.size())
+                .map_err(file_error("voltage.file"))?;
+            (s, None)
+        }
+        Some(method) => {
+            let loads = match method {
+                Method::InverseFriction => Some(steady_loads(scene, samples)?),
+                _ => None,
+            };
+            let settings = optimal_settings(scene);
+            let f = feedforward(method, &plant, &desired, samples, loads.as_deref(), &settings);
+            (f.signals, f.window_error)
+        }
+    };
+    let limits = apply_limits(&mut signals, v.range, v.clip);
+    Ok(ScenePlan {
+        inputs: signals.into_iter().map(VoltageInput::Sampled).collect(),
+        plant,
+        desired,
+        limits,
+        window_error,
+    })
+}
+
+/// The optimal inverse's settings of a scene.
+pub fn optimal_settings(scene: &Scene) -> OptimalSettings {
+    let o = &scene.voltage.optimal;
+    OptimalSettings {
+        q_gain: o.q_gain,
+        cutoff: o.cutoff,
+        pre_periods: o.pre_periods,
+        periods: o.periods,
+        post_periods: o.post_periods,
+        from_data: scene.voltage.frf.is_some(),
+    }
+}
+
+/// `voltage.dac_rate = 0`: the ideal continuous input of MODEL §3 (tripod).
+fn continuous_plan(
+    scene: &Scene,
+    name: InputName,
+    plant: ActuatorPlant,
+    desired: Vec<Waveform>,
+) -> Result<ScenePlan, JobError> {
+    let kind = match name {
+        InputName::Dc => InputKind::Dc,
+        InputName::Inverse => InputKind::Inverse,
+        InputName::InverseFriction => InputKind::InverseFriction,
+        InputName::Optimal | InputName::File => {
+            return Err(JobError::Engine(
+                "voltage.dac_rate = 0 (continuous input) is available for dc, inverse and inverse+friction only; optimal and file inputs are sampled".into(),
+            ))
+        }
+    };
+    let params = stepper_params(scene)?;
+    let steady = if kind == InputKind::InverseFriction {
+        let device = Device::Prescribed(stepper_system(&params));
+        let sim = &scene.simulation;
+        let s = analysis::from_rest(
+            &device,
+            sim.max_cycles,
+            sim.steady_tolerance,
+            sim.samples_per_cycle,
+        )?;
+        Some(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
+    } else {
+        None
+    };
+    let input = ContinuousInput::new(kind, &params, plant.tips[0], steady);
+    Ok(ScenePlan {
+        inputs: vec![VoltageInput::Continuous(input)],
+        plant,
+        desired,
+        limits: Vec::new(),
+        window_error: None,
+    })
+}
