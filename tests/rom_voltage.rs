@@ -18,7 +18,9 @@ fn tracking_error(sets: &[&str]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-const DECOUPLED: [&str; 2] = ["tripod.leg.k1=0", "tripod.leg.k2=0"];
+/// Legs that do not feel the body, played the ideal continuous input (an
+/// infinitely fast DAC), so that inversion is exact to the RK tolerance.
+const DECOUPLED: [&str; 3] = ["tripod.leg.k1=0", "tripod.leg.k2=0", "voltage.dac_rate=0"];
 
 #[test]
 fn decoupled_legs_with_the_inverse_input_reproduce_the_prescribed_model() {

@@ -3,7 +3,9 @@
 //! [`crate::job`].
 
 mod compare;
+mod feedforward;
 mod inspect;
+mod modes;
 mod poincare;
 mod rom;
 mod run;
@@ -143,6 +145,13 @@ pub enum Command {
     /// Run the triangular position scan of a scene's `[scan]` section (drive
     /// reversed at ±scan.y_trans): overscan and settle cycles per reversal.
     Scan(SceneArgs),
+    /// Compute a feedforward input (dc, inverse, inverse+friction, optimal)
+    /// at the scene's DAC rate: a CSV that `input = "file"` plays, and a
+    /// JSON summary with limits and predicted tracking.
+    Feedforward(feedforward::FeedforwardArgs),
+    /// Run the 3-D engine in dual mode (the scene's phase) and in single
+    /// mode (φ = 0) and report the ratio of the stage-velocity oscillations.
+    Modes(SceneArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -241,6 +250,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Merge { shards, out } => sweep::merge(&shards, &out),
         Command::Compare(args) => compare::run(&args),
         Command::Scan(args) => scan::run(&args),
+        Command::Feedforward(args) => feedforward::run(&args),
+        Command::Modes(args) => modes::run(&args),
     }
 }
 

@@ -3,6 +3,7 @@
 //! `poincare`); [`engine`] holds the 3-D job (`piezostep run`).
 
 pub mod engine;
+pub mod modes;
 pub mod voltage;
 
 use crate::analysis::{

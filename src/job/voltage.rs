@@ -259,3 +259,101 @@ fn continuous_plan(
         window_error: None,
     })
 }
+
+/// What `piezostep feedforward` reports next to the CSV.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FeedforwardSummary {
+    /// Scene name.
+    pub scene: String,
+    /// Method (`dc`, `inverse`, `inverse+friction`, `optimal`, `file`).
+    pub method: String,
+    /// Actual DAC rate `N/T`, Hz.
+    pub dac_rate: f64,
+    /// Samples per period N.
+    pub samples: usize,
+    /// Drive period, s.
+    pub period: f64,
+    /// Where the coupling comes from.
+    pub coupling: String,
+    /// Input-range checks.
+    pub limits: Vec<LimitReport>,
+    /// Optimal inverse: played period vs exact periodic solution.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub window_error: Option<f64>,
+    /// Per signal: steady `max |y − y_d|` of the unloaded tip (body at
+    /// rest), as a fraction of the stroke.
+    pub tracking_unloaded: Vec<f64>,
+    /// The same under the steady friction load of the prescribed-tip model.
+    pub tracking_loaded: Vec<f64>,
+    /// `V_DC`'s unloaded tracking error, for reference.
+    pub dc_tracking_unloaded: Vec<f64>,
+    /// Smallest and largest voltage per signal, V.
+    pub voltage_range: Vec<[f64; 2]>,
+}
+
+/// The feedforward of a scene with input `name`, sampled at its DAC rate,
+/// and its tracking figures.
+pub fn feedforward_job(
+    scene: &Scene,
+    path: &Path,
+    name: InputName,
+) -> Result<(Vec<SampledSignal>, FeedforwardSummary), JobError> {
+    if scene.voltage.dac_rate == 0.0 {
+        return Err(JobError::Engine(format!(
+            "{}: voltage.dac_rate = 0 (continuous input): the feedforward is written as DAC samples; set voltage.dac_rate > 0 Hz",
+            path.display()
+        )));
+    }
+    let plan = plan_inputs(scene, path, name)?;
+    let signals: Vec<SampledSignal> = plan
+        .inputs
+        .iter()
+        .filter_map(|i| match i {
+            VoltageInput::Sampled(s) => Some(s.clone()),
+            VoltageInput::Continuous(_) => None,
+        })
+        .collect();
+    let samples = signals[0].values.len();
+    let loads = steady_loads(scene, samples)?;
+    let dc = feedforward(Method::Dc, &plan.plant, &plan.desired, samples, None, &optimal_settings(scene));
+    let track = |v: &[SampledSignal], l: Option<&[SteadyLoad]>| {
+        crate::piezo::feedforward::tracking_error(&plan.plant, v, &plan.desired, l)
+    };
+    let summary = FeedforwardSummary {
+        scene: scene.display_name(path),
+        method: serde_json::to_value(name)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default(),
+        dac_rate: samples as f64 / plan.desired[0].period(),
+        samples,
+        period: plan.desired[0].period(),
+        coupling: match (&plan.plant.coupling, &scene.voltage.frf) {
+            (Coupling::None, _) => "none".into(),
+            (Coupling::Inertial(k), _) => format!("parametric κ12 = {}, κ21 = {}", k[0], k[1]),
+            (Coupling::Measured(_), f) => format!("measured {}", f.clone().unwrap_or_default()),
+        },
+        limits: plan.limits.clone(),
+        window_error: plan.window_error,
+        tracking_unloaded: track(&signals, None),
+        tracking_loaded: track(&signals, Some(&loads)),
+        dc_tracking_unloaded: track(&dc.signals, None),
+        voltage_range: signals.iter().map(|s| { let (a, b) = s.range(); [a, b] }).collect(),
+    };
+    Ok((signals, summary))
+}
+
+/// The modal model's 2×2 (or 1×1, padded) frequency response from 0 to
+/// `f_max` Hz in `rows` rows, as a measured table would hold it.
+pub fn model_frf(plant: &ActuatorPlant, f_max: f64, rows: usize) -> FrfTable {
+    let zero = rustfft::num_complex::Complex::new(0.0, 0.0);
+    let (frequency, g) = (0..rows)
+        .map(|k| {
+            let f = f_max * k as f64 / (rows - 1) as f64;
+            let m = plant.response(2.0 * std::f64::consts::PI * f, false);
+            let at = |i: usize, j: usize| if i < m.nrows() && j < m.ncols() { m[(i, j)] } else { zero };
+            (f, [[at(0, 0), at(0, 1)], [at(1, 0), at(1, 1)]])
+        })
+        .unzip();
+    FrfTable { frequency, g }
+}

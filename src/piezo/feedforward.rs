@@ -175,9 +175,24 @@ fn solve_spectra(
     u
 }
 
+/// Envelope of the desired motion in the window, `x` in periods from the
+/// start of the drive, `span` periods long: 0 outside, 1 inside, with a C³
+/// smoothstep over the first and last period. An abrupt start (the
+/// waveform begins at +y_max/2) has a broadband spectrum that the 3 kHz
+/// cut-off turns into slowly decaying ringing: it put 12 % of the input's
+/// peak into the played period of the tripod legs (tracking 3e-4 of the
+/// stroke instead of 2e-6).
+fn envelope(x: f64, span: f64) -> f64 {
+    let up = x.clamp(0.0, 1.0);
+    let down = (span - x).clamp(0.0, 1.0);
+    let smooth = |u: f64| u.powi(4) * (35.0 - 84.0 * u + 70.0 * u * u - 20.0 * u * u * u);
+    smooth(up) * smooth(down)
+}
+
 /// The optimal inverse with pre/post-actuation: the desired motion is
-/// placed in a window of zero trajectory, inverted there, and the central
-/// period is played back periodically.
+/// placed in a window of zero trajectory (faded in and out over one period
+/// each), inverted there, and the central period is played back
+/// periodically.
 fn optimal_inverse(
     plant: &ActuatorPlant,
     desired: &[Waveform],
@@ -192,13 +207,8 @@ fn optimal_inverse(
         .map(|w| {
             let y: Vec<f64> = (0..total * samples)
                 .map(|k| {
-                    let p = k / samples;
-                    let inside = p >= s.pre_periods && p < s.pre_periods + s.periods;
-                    if inside {
-                        w.position(k as f64 * h) * MICRO
-                    } else {
-                        0.0
-                    }
+                    let x = k as f64 / samples as f64 - s.pre_periods as f64;
+                    w.position(k as f64 * h) * MICRO * envelope(x, s.periods as f64)
                 })
                 .collect();
             fft(&y)
@@ -256,28 +266,32 @@ pub fn periodic_optimal(
         .collect()
 }
 
-/// Steady tracking of the unloaded tips (body at rest, no friction): each
-/// modal tip driven by its voltage plus the coupling's cross displacement,
-/// run until the free response has decayed to `e⁻¹²`; returns, per tip, the
-/// largest `|y − y_d|` over the last period as a fraction of the
-/// peak-to-peak amplitude.
-pub fn unloaded_tracking_error(
+/// Steady tracking of the tips: each modal tip driven by its voltage plus
+/// the coupling's cross displacement, under a prescribed load (`loads`: the
+/// body acceleration and friction force of a steady cycle, repeated every
+/// period; `None` = unloaded, body at rest), run until the free response has
+/// decayed to `e⁻¹²`. Returns, per tip, the largest `|y − y_d|` over the
+/// last period as a fraction of the peak-to-peak amplitude.
+pub fn tracking_error(
     plant: &ActuatorPlant,
     volts: &[SampledSignal],
     desired: &[Waveform],
+    loads: Option<&[SteadyLoad]>,
 ) -> Vec<f64> {
     let cross = plant.cross_motion(volts);
     let period = desired[0].period();
     (0..plant.size())
         .map(|i| {
             let tip = plant.tips[i];
-            let decay = 12.0 / (tip.zeta * tip.omega);
-            let cycles = (decay / period).ceil().max(2.0) as usize + 1;
+            let decay = 12.0 / (tip.zeta * tip.omega).max(1e-9);
+            let cycles = (decay / period).ceil().clamp(2.0, 2000.0) as usize + 1;
             let per = 4000usize;
             let dt = period / per as f64;
             let v = &volts[i];
-            let states =
-                simulate_prescribed(tip, |t| v.at(t), |_| 0.0, |_| 0.0, 0.0, dt, cycles * per);
+            let load = loads.map(|l| &l[i]);
+            let accel = |t: f64| load.map_or(0.0, |l| l.body_accel.at(t));
+            let force = |t: f64| load.map_or(0.0, |l| l.force.at(t));
+            let states = simulate_prescribed(tip, |t| v.at(t), accel, force, 0.0, dt, cycles * per);
             let last = &states[(cycles - 1) * per..];
             let amp = desired[i].amplitude();
             last.iter()

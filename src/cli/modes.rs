@@ -1,0 +1,39 @@
+//! `piezostep modes SCENE`: dual against single mode in the 3-D engine.
+
+use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use crate::job::modes::run_modes;
+use crate::scene::load_scene;
+
+pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
+    let scene = load_scene(&args.scene, &args.sets)?;
+    let name = scene.display_name(&args.scene);
+    let dir = output_dir(args, &name)?;
+    let bar = progress_bar(args, 1000);
+    bar.set_message("dual, single");
+    let report = run_modes(&scene, &args.scene, |f| bar.set_position((f * 1000.0) as u64))?;
+    bar.finish_and_clear();
+    let s = &report.summary;
+    let text = serde_json::to_string_pretty(s).expect("summary serializes");
+    let json = dir.join("modes.json");
+    std::fs::write(&json, &text)?;
+    if args.json {
+        println!("{text}");
+        return Ok(());
+    }
+    println!("piezostep modes — scene '{name}' (3-D engine)");
+    for (label, m) in [("dual", &s.dual), ("single", &s.single)] {
+        println!(
+            "  {label:<7} φ = {:.3}  mean {}  p2p {}{}",
+            m.phase,
+            mm_s(m.mean_velocity),
+            mm_s(m.p2p_velocity),
+            if m.steady { "" } else { "  NOT STEADY (raise engine.cycles)" }
+        );
+    }
+    println!("  p2p ratio dual/single: {:.4} (3-D)", s.p2p_ratio);
+    if let Some(r) = s.rom_p2p_ratio {
+        println!("                         {r:.4} (model B, tips on the desired waveform)");
+    }
+    println!("  summary {}", json.display());
+    Ok(())
+}

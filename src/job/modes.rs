@@ -1,0 +1,99 @@
+//! Dual against single mode (MODEL §4): the same scene run in the 3-D
+//! engine at its phase φ (dual mode, φ = ½ cancels the oscillation) and at
+//! φ = 0 (both actuators together: a single stepper with twice the
+//! friction), with the ratio of the peak-to-peak stage-velocity
+//! oscillations. Voltage-driven scenes recompute their inputs for φ = 0.
+
+use super::engine::{run_3d, EngineReport};
+use super::JobError;
+use crate::scene::{DeviceKind, Scene};
+use serde::Serialize;
+use std::path::Path;
+
+/// One mode's figures.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ModeFigures {
+    /// Phase of actuator 2, periods.
+    pub phase: f64,
+    /// 3-D steady mean velocity, m/s.
+    pub mean_velocity: f64,
+    /// 3-D peak-to-peak velocity over the steady cycle, m/s.
+    pub p2p_velocity: f64,
+    /// Whether the 3-D run's last cycle is steady.
+    pub steady: bool,
+    /// Reduced-order p2p velocity, m/s (model B: tips on the desired waveform).
+    pub rom_p2p_velocity: Option<f64>,
+}
+
+/// The `modes` summary.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ModesSummary {
+    /// Scene name.
+    pub scene: String,
+    /// Dual mode (the scene's phase).
+    pub dual: ModeFigures,
+    /// Single mode (φ = 0).
+    pub single: ModeFigures,
+    /// 3-D p2p velocity, dual over single.
+    pub p2p_ratio: f64,
+    /// The reduced-order model's ratio.
+    pub rom_p2p_ratio: Option<f64>,
+}
+
+/// Both runs and the summary.
+pub struct ModesReport {
+    /// The scene's own phase.
+    pub dual: EngineReport,
+    /// φ = 0.
+    pub single: EngineReport,
+    /// Figures.
+    pub summary: ModesSummary,
+}
+
+fn figures(r: &EngineReport, phase: f64) -> ModeFigures {
+    ModeFigures {
+        phase,
+        mean_velocity: r.summary.core.mean_velocity,
+        p2p_velocity: r.summary.core.p2p_velocity,
+        steady: r.summary.steady,
+        rom_p2p_velocity: r.summary.rom.as_ref().map(|c| c.p2p_velocity),
+    }
+}
+
+/// Run `scene` (read from `path`) in dual and single mode.
+pub fn run_modes(
+    scene: &Scene,
+    path: &Path,
+    mut progress: impl FnMut(f64),
+) -> Result<ModesReport, JobError> {
+    if scene.device != DeviceKind::Stage || scene.drive.phase == 0.0 {
+        return Err(JobError::Engine(format!(
+            "{}: modes compares a two-actuator stage in dual mode (drive.phase ≠ 0, e.g. 0.5) with φ = 0; this scene is {} with drive.phase = {}",
+            path.display(),
+            if scene.device == DeviceKind::Stage { "a stage" } else { "a tripod" },
+            scene.drive.phase
+        )));
+    }
+    let dual = run_3d(scene, path, |f| progress(0.5 * f))?;
+    let mut single_scene = scene.clone();
+    single_scene.drive.phase = 0.0;
+    let single = run_3d(&single_scene, path, |f| progress(0.5 + 0.5 * f))?;
+    let d = figures(&dual, scene.drive.phase);
+    let s = figures(&single, 0.0);
+    let rom_p2p_ratio = match (d.rom_p2p_velocity, s.rom_p2p_velocity) {
+        (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+        _ => None,
+    };
+    let summary = ModesSummary {
+        scene: scene.display_name(path),
+        p2p_ratio: d.p2p_velocity / s.p2p_velocity,
+        rom_p2p_ratio,
+        dual: d,
+        single: s,
+    };
+    Ok(ModesReport {
+        dual,
+        single,
+        summary,
+    })
+}
