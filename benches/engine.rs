@@ -45,5 +45,34 @@ fn engine(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, engine);
+/// The cost of co-simulating voltage-driven tips: one cycle of each device
+/// with kinematic tips and with voltage-driven ones (same dt, same model),
+/// in the same process.
+fn tips(c: &mut Criterion) {
+    for (device, kinematic, voltage) in [
+        ("tripod", "tripod.toml", "tripod_voltage.toml"),
+        ("stage", "stage.toml", "stage_voltage.toml"),
+    ] {
+        let mut group = c.benchmark_group(format!("tips/{device}"));
+        group.sample_size(10);
+        for (label, name) in [("kinematic", kinematic), ("voltage", voltage)] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("scenes")
+                .join(name);
+            let scene = load_scene(
+                &path,
+                &["engine.settle_time=0".into(), "engine.cycles=2".into()],
+            )
+            .unwrap();
+            let mut setup = engine_setup(&scene, &path).unwrap();
+            setup.duration = 1.0 / scene.drive.frequency;
+            group.bench_function(label, |b| {
+                b.iter(|| black_box(run_engine(&setup, 1000, |_| {}).unwrap().records.len()))
+            });
+        }
+        group.finish();
+    }
+}
+
+criterion_group!(benches, engine, tips);
 criterion_main!(benches);

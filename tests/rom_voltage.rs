@@ -125,3 +125,33 @@ fn decoupled_leg_makes_the_mass_drop_out_again() {
         assert!(e.e_ss.abs() < 1e-4, "{e:?}");
     }
 }
+
+#[test]
+fn shipped_sensitivity_study_runs_with_dac_inputs_and_omega_dominates() {
+    // scenes/studies/sensitivity.toml: the DAC-sampled V_piezo + V_friction
+    // and the optimal inverse, each held at its nominal value while the
+    // plant is off by ±5 %. A 5 % error in ω₁ mistunes the inversion of the
+    // 239 Hz mode the drive's harmonics excite (ω₁² y is the largest term of
+    // V_piezo); ζ₁ enters only through 2ζ₁ω₁ẏ, 20× smaller: so |e_ss(ω₁)| must
+    // exceed |e_ss(ζ₁)| by at least 10× for both inputs.
+    for input in ["inverse+friction", "optimal"] {
+        let set = format!("tripod.input={input}");
+        let sc = scene("studies/sensitivity.toml", &[&set]);
+        let r = run_rom(&sc, &scene_path("studies/sensitivity.toml"), |_| {}).unwrap();
+        assert_eq!(r.sensitivity.len(), 8, "{input}");
+        let worst = |key: &str| {
+            r.sensitivity
+                .iter()
+                .filter(|e| e.key == key)
+                .map(|e| e.e_ss.abs())
+                .fold(0.0, f64::max)
+        };
+        assert!(r.sensitivity.iter().all(|e| e.e_ss.is_finite()));
+        assert!(
+            worst("tripod.leg.omega") > 10.0 * worst("tripod.leg.zeta"),
+            "{input}: ω₁ {} vs ζ₁ {}",
+            worst("tripod.leg.omega"),
+            worst("tripod.leg.zeta")
+        );
+    }
+}

@@ -71,7 +71,10 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
     let csv = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("out")
             .join(scene.display_name(&args.scene))
-            .join(format!("feedforward_{}.csv", summary.method.replace('+', "_")))
+            .join(format!(
+                "feedforward_{}.csv",
+                summary.method.replace('+', "_")
+            ))
     });
     if let Some(dir) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
@@ -82,7 +85,8 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
     std::fs::write(&json, &text)?;
     if let Some(frf) = &args.frf_out {
         let plant = actuator_plant(&scene, &args.scene)?;
-        let f_max = 4.0 * plant.tips.iter().map(|t| t.omega).fold(0.0, f64::max) / (2.0 * std::f64::consts::PI);
+        let f_max = 4.0 * plant.tips.iter().map(|t| t.omega).fold(0.0, f64::max)
+            / (2.0 * std::f64::consts::PI);
         model_frf(&plant, f_max, 4001).write(frf)?;
     }
     if args.json {
@@ -105,7 +109,10 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
         );
     }
     if let Some(w) = summary.window_error {
-        println!("  pre/post-actuation window: played period within {:.2e} of the periodic solution", w);
+        println!(
+            "  pre/post-actuation window: played period within {:.2e} of the periodic solution",
+            w
+        );
     }
     for l in &summary.limits {
         if let Some(w) = l.warning() {

@@ -10,7 +10,9 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let dir = output_dir(args, &name)?;
     let bar = progress_bar(args, 1000);
     bar.set_message("dual, single");
-    let report = run_modes(&scene, &args.scene, |f| bar.set_position((f * 1000.0) as u64))?;
+    let report = run_modes(&scene, &args.scene, |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })?;
     bar.finish_and_clear();
     let s = &report.summary;
     let text = serde_json::to_string_pretty(s).expect("summary serializes");
@@ -27,7 +29,11 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
             m.phase,
             mm_s(m.mean_velocity),
             mm_s(m.p2p_velocity),
-            if m.steady { "" } else { "  NOT STEADY (raise engine.cycles)" }
+            if m.steady {
+                ""
+            } else {
+                "  NOT STEADY (raise engine.cycles)"
+            }
         );
     }
     println!("  p2p ratio dual/single: {:.4} (3-D)", s.p2p_ratio);

@@ -90,6 +90,28 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
     if !s.steady {
         println!("  NOT STEADY: the last two cycles still differ; the figures describe a transient (raise engine.cycles)");
     }
+    if let Some(input) = s.tips.input {
+        let n = s
+            .tips
+            .modes
+            .iter()
+            .filter(|m| **m == crate::scene::TipMode::Voltage)
+            .count();
+        println!(
+            "  tips: {n} of {} voltage-driven, input {}",
+            s.tips.modes.len(),
+            serde_json::to_value(input)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default()
+        );
+    }
+    for w in s.tips.limits.iter().filter_map(|l| l.warning()) {
+        println!("  {w}");
+    }
+    if let Some(note) = &s.rom_note {
+        println!("  ROM note: {note}");
+    }
     println!(
         "  sinking {:.3} µm, yaw {:.2e} rad, lateral drift {:.3} µm, pitch {:.2e} rad",
         s.effects.sinking * 1e6,

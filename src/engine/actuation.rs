@@ -25,10 +25,12 @@
 //! speed (`(ÿ_p + ÿ_b) dt`, 5e-4 m/s for a slipping leg at dt = 5 µs), and
 //! removing that residual through the contact in one step takes
 //! `m_c × residual / dt` — over 1 N for the tripod, twenty times μ_s N, so
-//! the stick would break at once and chatter. The tip's velocity is
-//! therefore snapped by the residual at re-stick (the state at the zero
-//! crossing, to first order in dt), and in that first sticking step the
-//! contacts keep plain μ_s.
+//! the stick would break at once and chatter. The residual is therefore
+//! shared as an inelastic contact would share it, by mobility: the tip's
+//! velocity is snapped by `β/(1 + β)` of it (the tip's mobility `K_f`
+//! against the carried mass's `1/m_c`; 96 % for the tripod legs, 0 for a
+//! tip that does not feel the contact), the body takes the rest through the
+//! contact; in that first sticking step the contacts keep plain μ_s.
 //!
 //! `F` comes from the moving body's momentum balance, not from the stored
 //! contact impulses alone: Rapier keeps the impulse of the *last* solver
@@ -178,7 +180,13 @@ impl TipDrives {
 
     /// Tip speed along each actuator's axis at the end of the step ending
     /// at `t`, advancing the voltage-driven tips.
-    pub fn speeds(&mut self, setup: &EngineSetup, world: &World, tracker: &ContactTracker, t: f64) -> Vec<f64> {
+    pub fn speeds(
+        &mut self,
+        setup: &EngineSetup,
+        world: &World,
+        tracker: &ContactTracker,
+        t: f64,
+    ) -> Vec<f64> {
         let dt = setup.solver.dt;
         let sticking: Vec<bool> = (0..setup.actuators.len())
             .map(|a| actuator_sticks(world, tracker, a))
@@ -195,17 +203,30 @@ impl TipDrives {
                 };
                 let m = &dyn_.model;
                 let beta = if sticking[a] {
-                    m.force_gain * carried + if carries_moving(world, a) { m.accel_gain } else { 0.0 }
+                    m.force_gain * carried
+                        + if carries_moving(world, a) {
+                            m.accel_gain
+                        } else {
+                            0.0
+                        }
                 } else {
                     0.0
                 };
                 if let Some(g) = self.group_signals.iter().position(|&s| s == dyn_.signal) {
-                    tip.state.v -= self.snap[g];
+                    // Shared by mobility: the tip takes β/(1 + β) of the
+                    // residual, the body the rest (through the contact).
+                    tip.state.v -= self.snap[g] * beta / (1.0 + beta);
                     if self.switched[g] {
                         tip.restart();
                     }
                 }
-                let s = tip.step(dt, dyn_.volts.at(t), self.forcing[a], beta, self.relative_accel[a]);
+                let s = tip.step(
+                    dt,
+                    dyn_.volts.at(t),
+                    self.forcing[a],
+                    beta,
+                    self.relative_accel[a],
+                );
                 s.v + dyn_.cross.as_ref().map_or(0.0, |c| c[1].at(t))
             })
             .collect();
@@ -282,10 +303,18 @@ impl TipDrives {
         moving_accel: Vector,
     ) {
         for (g, members) in self.groups.iter().enumerate() {
-            let touching: Vec<usize> = members.iter().copied().filter(|&i| samples[i].touching).collect();
-            let Some(&first) = touching.first() else { continue };
+            let touching: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&i| samples[i].touching)
+                .collect();
+            let Some(&first) = touching.first() else {
+                continue;
+            };
             let a = world.driven[first].actuator;
-            let Some(axis) = axis_of(world, a) else { continue };
+            let Some(axis) = axis_of(world, a) else {
+                continue;
+            };
             let sliding = touching
                 .iter()
                 .map(|&i| Vector::from(samples[i].sliding).dot(axis))
@@ -296,8 +325,15 @@ impl TipDrives {
                 self.group_sliding[g] = sliding;
             }
             let stick = if self.group_stick[g] > 0 {
-                let (needed, on_tip_sign) =
-                    group_force(setup, world, tracker, samples, &touching, moving_accel, axis);
+                let (needed, on_tip_sign) = group_force(
+                    setup,
+                    world,
+                    tracker,
+                    samples,
+                    &touching,
+                    moving_accel,
+                    axis,
+                );
                 let limit: f64 = touching
                     .iter()
                     .map(|&i| {
@@ -353,7 +389,11 @@ impl TipDrives {
     pub fn contact_terms(&self, i: usize) -> (f64, Option<Vector>) {
         for (g, members) in self.groups.iter().enumerate() {
             if members.contains(&i) {
-                let margin = if self.group_stick[g] >= 2 { GROUP_STICK_MARGIN } else { 1.0 };
+                let margin = if self.group_stick[g] >= 2 {
+                    GROUP_STICK_MARGIN
+                } else {
+                    1.0
+                };
                 return (margin, self.breakaway[i]);
             }
         }
@@ -379,7 +419,10 @@ impl TipDrives {
 
     /// Current state of each voltage-driven tip (`None` for kinematic ones).
     pub fn states(&self) -> Vec<Option<TipState>> {
-        self.tips.iter().map(|t| t.as_ref().map(|t| t.state)).collect()
+        self.tips
+            .iter()
+            .map(|t| t.as_ref().map(|t| t.state))
+            .collect()
     }
 }
 
@@ -414,7 +457,12 @@ fn axis_velocities(world: &World, samples: &[ContactSample], a: usize) -> [f64; 
         return [0.0; 2];
     };
     let mut velocities = [0.0; 2];
-    for (i, d) in world.driven.iter().enumerate().filter(|(_, d)| d.actuator == a) {
+    for (i, d) in world
+        .driven
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| d.actuator == a)
+    {
         velocities[0] = world.bodies[d.body].linvel().dot(axis);
         if let Some(other) = samples[i].other_body {
             velocities[1] = world.bodies[other].linvel().dot(axis);
@@ -503,7 +551,9 @@ fn tip_forces(
     let mut on_body = vec![0.0; n];
     let mut sign = vec![0.0; n];
     for (i, d) in world.driven.iter().enumerate() {
-        let Some(axis) = axis_of(world, d.actuator) else { continue };
+        let Some(axis) = axis_of(world, d.actuator) else {
+            continue;
+        };
         let f = contact_force(setup, world, tracker, samples, i, axis);
         if d.body == world.moving {
             on_body[d.actuator] += f;
@@ -519,7 +569,10 @@ fn tip_forces(
     if !stuck.is_empty() {
         let axis = axis_of(world, stuck[0]).unwrap_or(Vector::Y);
         let total = mass * (moving_accel - gravity).dot(axis);
-        let slipping: f64 = (0..n).filter(|a| !stuck.contains(a)).map(|a| on_body[a]).sum();
+        let slipping: f64 = (0..n)
+            .filter(|a| !stuck.contains(a))
+            .map(|a| on_body[a])
+            .sum();
         for &a in &stuck {
             on_body[a] = (total - slipping) / stuck.len() as f64;
         }

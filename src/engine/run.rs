@@ -1,8 +1,8 @@
 //! Integration settings and the step loop of the 3-D engine.
 
+use super::actuation::TipDrives;
 use super::build::{build_world, BuildError, LinkPlacement, World};
 use super::contacts::{ContactSample, ContactTracker};
-use super::actuation::TipDrives;
 use super::hooks::{TipContact, TipHooks};
 use super::EngineSetup;
 use nalgebra::Isometry3;
@@ -257,7 +257,11 @@ fn tip_contacts(
             let (margin, breakaway) = drives.contact_terms(i);
             let direction = breakaway.or((sliding.length() > 0.0).then(|| sliding.normalize()));
             let slipping = !tracker.sticks(i) && direction.is_some();
-            let mu = if slipping { setup.mu_k } else { setup.mu_s * margin };
+            let mu = if slipping {
+                setup.mu_k
+            } else {
+                setup.mu_s * margin
+            };
             TipContact {
                 velocity: axis * speed,
                 friction: mu * a.friction_scale,

@@ -1,18 +1,18 @@
 //! The 3-D job: scene → URDF model + actuators → Rapier run → the same
 //! summary as the reduced-order job, side by side with it.
 
+use super::voltage::{self, ScenePlan};
 use super::{drive_waveform, run_rom, JobError, RomReport};
 use crate::analysis::series::{ObservedSettling, Series};
 use crate::analysis::{settling_estimate, CycleMetrics};
-use super::voltage::{self, ScenePlan};
 use crate::engine::actuation::TipDynamics;
 use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
-use crate::piezo::{Coupling, SampledSignal};
-use crate::rom::tip::VoltageInput;
 use crate::model::load_urdf;
+use crate::piezo::{Coupling, LimitReport, SampledSignal};
 use crate::record::{CoreSummary, Summary};
+use crate::rom::tip::VoltageInput;
 use crate::rom::GRAVITY;
-use crate::scene::{DeviceKind, Scene, TipMode};
+use crate::scene::{DeviceKind, InputName, Scene, TipMode};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -20,6 +20,14 @@ use std::path::Path;
 /// The engine setup of a scene (its `[engine]` section, read relative to
 /// the scene file at `path`).
 pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError> {
+    Ok(engine_setup_with_tips(scene, path)?.0)
+}
+
+/// The engine setup and how its tips are driven.
+pub fn engine_setup_with_tips(
+    scene: &Scene,
+    path: &Path,
+) -> Result<(EngineSetup, TipsSummary), JobError> {
     let e = scene.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
         "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
         path.display()
@@ -59,7 +67,8 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
         -GRAVITY * tilt.sin(),
         -GRAVITY * roll.cos() * tilt.cos(),
     ];
-    Ok(EngineSetup {
+    let tips_summary = tips.summary(scene);
+    let setup = EngineSetup {
         track: description.links[description.root].name != "world",
         description,
         actuators,
@@ -77,7 +86,24 @@ pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError>
             contact_frequency: e.contact_frequency,
             contact_damping: e.contact_damping,
         },
-    })
+    };
+    Ok((setup, tips_summary))
+}
+
+/// How a 3-D run's tips are driven.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TipsSummary {
+    /// Per actuator: "kinematic" or "voltage".
+    pub modes: Vec<TipMode>,
+    /// The input method of the voltage-driven tips.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub input: Option<InputName>,
+    /// DAC rate, Hz (0 = continuous).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dac_rate: Option<f64>,
+    /// Input-range checks.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub limits: Vec<LimitReport>,
 }
 
 /// The voltage-driven tips of a scene: which actuators, and the inputs
@@ -120,13 +146,27 @@ impl TipPlan {
             .collect();
         let cross = match plan.plant.coupling {
             Coupling::None => vec![None; played.len()],
-            _ => plan.plant.cross_motion(&played).into_iter().map(Some).collect(),
+            _ => plan
+                .plant
+                .cross_motion(&played)
+                .into_iter()
+                .map(Some)
+                .collect(),
         };
         Ok(TipPlan {
             modes,
             signals: played.into_iter().zip(cross).collect(),
             plan: Some(plan),
         })
+    }
+
+    fn summary(&self, scene: &Scene) -> TipsSummary {
+        TipsSummary {
+            modes: self.modes.clone(),
+            input: self.plan.as_ref().map(|_| voltage::input_name(scene)),
+            dac_rate: self.plan.as_ref().map(|_| scene.voltage.dac_rate),
+            limits: self.plan.as_ref().map_or(Vec::new(), |p| p.limits.clone()),
+        }
     }
 
     /// Dynamics of actuator `i` on signal index `signal` (`None` if kinematic).
@@ -223,8 +263,28 @@ pub struct EngineSummary {
     /// distance. If not, the figures describe a transient: raise
     /// `engine.cycles`.
     pub steady: bool,
+    /// How the tips are driven.
+    pub tips: TipsSummary,
+    /// What the reduced-order model leaves out of this run, if anything.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rom_note: Option<String>,
     /// Wall-clock time of the engine run, s.
     pub wall_time: f64,
+}
+
+/// Where the ROM compared with a run differs from it by construction.
+fn rom_note(scene: &Scene, tips: &TipsSummary) -> Option<String> {
+    let voltage = tips.modes.contains(&TipMode::Voltage);
+    let rom_voltage = voltage::voltage_driven(scene) && scene.device == DeviceKind::Tripod;
+    let all = tips.modes.iter().all(|m| *m == TipMode::Voltage);
+    match (voltage, rom_voltage, all) {
+        (false, _, _) => None,
+        (true, true, true) => None,
+        (true, _, _) if scene.device == DeviceKind::Stage => Some(
+            "model B has no tip dynamics: its tips follow the desired waveform (what the inputs aim at)".into(),
+        ),
+        _ => Some("the ROM's tips are all kinematic or all voltage-driven (tripod.tip); this run mixes them".into()),
+    }
 }
 
 /// A finished 3-D job.
@@ -253,7 +313,7 @@ pub fn run_3d(
     path: &Path,
     progress: impl FnMut(f64),
 ) -> Result<EngineReport, JobError> {
-    let setup = engine_setup(scene, path)?;
+    let (setup, tips) = engine_setup_with_tips(scene, path)?;
     let started = std::time::Instant::now();
     let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
     let run = run_engine(&setup, log_every, progress)?;
@@ -309,6 +369,8 @@ pub fn run_3d(
         dt: run.dt,
         steps: run.records.len() - 1,
         steady: settling.steady,
+        rom_note: rom_note(scene, &tips),
+        tips,
         wall_time,
     };
     Ok(EngineReport {

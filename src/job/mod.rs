@@ -98,7 +98,10 @@ pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Devic
 /// The device of a scene (at `path`) with its own nominal feedforward
 /// input. Model B has no tip dynamics: a voltage-driven stage's reduced
 /// model has its tips on the desired waveform (what the inputs aim at).
-pub fn scene_device(scene: &Scene, path: &Path) -> Result<(Device, Option<VoltageInput>), JobError> {
+pub fn scene_device(
+    scene: &Scene,
+    path: &Path,
+) -> Result<(Device, Option<VoltageInput>), JobError> {
     let input = match (scene.device, scene.tripod.tip) {
         (DeviceKind::Tripod, TipMode::Voltage) => {
             let plan = voltage::plan_inputs(scene, path, scene.tripod.input)?;

@@ -8,8 +8,8 @@ use crate::analysis;
 use crate::piezo::feedforward::OptimalSettings;
 use crate::piezo::signal::{apply_limits, read_voltage_csv};
 use crate::piezo::{
-    feedforward, ActuatorPlant, Coupling, FrfTable, LimitReport, Method, SampledSignal,
-    SteadyLoad, TipModel,
+    feedforward, ActuatorPlant, Coupling, FrfTable, LimitReport, Method, SampledSignal, SteadyLoad,
+    TipModel,
 };
 use crate::rom::stage::stage_system;
 use crate::rom::stepper::stepper_system;
@@ -192,7 +192,14 @@ pub fn plan_inputs(scene: &Scene, path: &Path, name: InputName) -> Result<SceneP
                 _ => None,
             };
             let settings = optimal_settings(scene);
-            let f = feedforward(method, &plant, &desired, samples, loads.as_deref(), &settings);
+            let f = feedforward(
+                method,
+                &plant,
+                &desired,
+                samples,
+                loads.as_deref(),
+                &settings,
+            );
             (f.signals, f.window_error)
         }
     };
@@ -252,7 +259,7 @@ fn continuous_plan(
     };
     let input = ContinuousInput::new(kind, &params, plant.tips[0], steady);
     Ok(ScenePlan {
-        inputs: vec![VoltageInput::Continuous(input)],
+        inputs: vec![VoltageInput::Continuous(Box::new(input))],
         plant,
         desired,
         limits: Vec::new(),
@@ -315,7 +322,14 @@ pub fn feedforward_job(
         .collect();
     let samples = signals[0].values.len();
     let loads = steady_loads(scene, samples)?;
-    let dc = feedforward(Method::Dc, &plan.plant, &plan.desired, samples, None, &optimal_settings(scene));
+    let dc = feedforward(
+        Method::Dc,
+        &plan.plant,
+        &plan.desired,
+        samples,
+        None,
+        &optimal_settings(scene),
+    );
     let track = |v: &[SampledSignal], l: Option<&[SteadyLoad]>| {
         crate::piezo::feedforward::tracking_error(&plan.plant, v, &plan.desired, l)
     };
@@ -338,7 +352,13 @@ pub fn feedforward_job(
         tracking_unloaded: track(&signals, None),
         tracking_loaded: track(&signals, Some(&loads)),
         dc_tracking_unloaded: track(&dc.signals, None),
-        voltage_range: signals.iter().map(|s| { let (a, b) = s.range(); [a, b] }).collect(),
+        voltage_range: signals
+            .iter()
+            .map(|s| {
+                let (a, b) = s.range();
+                [a, b]
+            })
+            .collect(),
     };
     Ok((signals, summary))
 }
@@ -351,7 +371,13 @@ pub fn model_frf(plant: &ActuatorPlant, f_max: f64, rows: usize) -> FrfTable {
         .map(|k| {
             let f = f_max * k as f64 / (rows - 1) as f64;
             let m = plant.response(2.0 * std::f64::consts::PI * f, false);
-            let at = |i: usize, j: usize| if i < m.nrows() && j < m.ncols() { m[(i, j)] } else { zero };
+            let at = |i: usize, j: usize| {
+                if i < m.nrows() && j < m.ncols() {
+                    m[(i, j)]
+                } else {
+                    zero
+                }
+            };
             (f, [[at(0, 0), at(0, 1)], [at(1, 0), at(1, 1)]])
         })
         .unzip();

@@ -218,7 +218,9 @@ pub fn conj_if_negative(g: Complex<f64>, w: f64) -> Complex<f64> {
 /// Forward FFT of a real sequence.
 pub fn fft(x: &[f64]) -> Vec<Complex<f64>> {
     let mut buf: Vec<Complex<f64>> = x.iter().map(|&v| Complex::new(v, 0.0)).collect();
-    FftPlanner::new().plan_fft_forward(buf.len()).process(&mut buf);
+    FftPlanner::new()
+        .plan_fft_forward(buf.len())
+        .process(&mut buf);
     buf
 }
 

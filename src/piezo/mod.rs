@@ -4,7 +4,7 @@
 //!   frequency response and a step integrator for co-simulation;
 //! - [`coupling`]: the actuators as one linear plant, with mechanical
 //!   coupling from parameters or a measured frequency-response table;
-//! - [`feedforward`]: `V_DC`, `V_piezo`, `V_piezo + V_friction` and the
+//! - [`feedforward`](mod@feedforward): `V_DC`, `V_piezo`, `V_piezo + V_friction` and the
 //!   optimal inverse with coupling (FFT), and the unloaded tracking check;
 //! - [`signal`]: periodic sampled signals at a DAC rate, their CSV files and
 //!   the actuators' input limits.

@@ -204,12 +204,17 @@ pub fn read_voltage_csv(
         let line = row + 2;
         let record = record.map_err(|e| bad(format!("line {line}: {e}")))?;
         for (c, field) in record.iter().enumerate() {
-            let x: f64 = field
-                .trim()
-                .parse()
-                .map_err(|_| bad(format!("line {line}, column {}: {field:?} is not a number", c + 1)))?;
+            let x: f64 = field.trim().parse().map_err(|_| {
+                bad(format!(
+                    "line {line}, column {}: {field:?} is not a number",
+                    c + 1
+                ))
+            })?;
             if !x.is_finite() {
-                return Err(bad(format!("line {line}, column {}: {x} is not finite", c + 1)));
+                return Err(bad(format!(
+                    "line {line}, column {}: {x} is not finite",
+                    c + 1
+                )));
             }
             if c == 0 {
                 times.push(x);

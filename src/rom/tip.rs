@@ -20,8 +20,8 @@ use super::ode::{dopri5_step, error_norm};
 use super::stepper::{stepper_system, StepperParams};
 use super::system::{ContactState, FrictionSystem};
 use super::trajectory::{BodyState, IntegratedStep, Motion, Segment, Trajectory};
-use crate::poly::{illinois, Bracket};
 use crate::piezo::{SampledSignal, TipModel};
+use crate::poly::{illinois, Bracket};
 use crate::waveform::Waveform;
 
 /// `1 + K₁ + K₂ M_t/3`: the leg tip's effective inertia factor while the
@@ -48,7 +48,7 @@ pub enum InputKind {
 #[derive(Clone, Debug)]
 pub enum VoltageInput {
     /// Evaluated exactly at any time (an ideal, infinitely fast DAC).
-    Continuous(ContinuousInput),
+    Continuous(Box<ContinuousInput>),
     /// One period of DAC samples, linearly interpolated.
     Sampled(SampledSignal),
 }

@@ -344,7 +344,10 @@ pub struct Stack {
 impl Default for Stack {
     fn default() -> Self {
         Stack {
-            omega: [2.0 * std::f64::consts::PI * 4147.0, 2.0 * std::f64::consts::PI * 6150.0],
+            omega: [
+                2.0 * std::f64::consts::PI * 4147.0,
+                2.0 * std::f64::consts::PI * 6150.0,
+            ],
             zeta: 0.0159,
             dc_gain: 10f64.powf(-18.76 / 20.0) * 1e-6,
             force_gain: 1.0e3,

@@ -188,7 +188,12 @@ impl Scene {
             for (i, w) in k.omega.iter().enumerate() {
                 c.positive(&format!("stage.stack.omega[{i}]"), *w, "rad/s")?;
             }
-            c.check("stage.stack.zeta", k.zeta, k.zeta >= 0.0, "a damping ratio ≥ 0")?;
+            c.check(
+                "stage.stack.zeta",
+                k.zeta,
+                k.zeta >= 0.0,
+                "a damping ratio ≥ 0",
+            )?;
             c.positive("stage.stack.dc_gain", k.dc_gain, "m/V")?;
             c.check(
                 "stage.stack.force_gain",
@@ -207,8 +212,7 @@ impl Scene {
             DeviceKind::Stage => self.stage.tip,
         };
         let per_actuator = self.engine.as_ref().and_then(|e| e.tips.as_ref());
-        device == TipMode::Voltage
-            || per_actuator.is_some_and(|t| t.contains(&TipMode::Voltage))
+        device == TipMode::Voltage || per_actuator.is_some_and(|t| t.contains(&TipMode::Voltage))
     }
 
     fn validate_voltage(&self, c: &Checker) -> Result<(), SceneError> {
@@ -268,7 +272,8 @@ impl Scene {
                 path: c.path.to_path_buf(),
                 key: "voltage.file".into(),
                 value: "(missing)".into(),
-                allowed: "a CSV of time_s, v1_V[, v2_V] over one period when input = \"file\"".into(),
+                allowed: "a CSV of time_s, v1_V[, v2_V] over one period when input = \"file\""
+                    .into(),
             });
         }
         Ok(())

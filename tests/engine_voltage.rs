@@ -1,0 +1,111 @@
+//! Voltage-driven tips co-simulated with the 3-D engine (MODEL §3–4)
+//! against model A with tip dynamics, and the stage in dual and single mode.
+
+mod common;
+
+use common::{scene, scene_path};
+use piezostep::job::engine::run_3d;
+use piezostep::job::modes::run_modes;
+
+fn run(name: &str, sets: &[&str]) -> piezostep::job::engine::EngineReport {
+    run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("3-D run")
+}
+
+#[test]
+fn voltage_legs_in_3d_agree_with_model_a_with_tip_dynamics() {
+    // The shipped scene (V_piezo + V_friction, 200 kHz DAC) sticks 59 % of
+    // the cycle, and V_piezo alone slips throughout: both regimes, v̄ within
+    // the 2 %. Measured: −0.05 % (stick 0.590 vs 0.590) and −0.35 %
+    // (stick 0.681 vs 0.680: the slipping legs re-stick under V_piezo).
+    // p2p within 3 % and the stick fraction within 0.02 (the 3-D switches
+    // land on steps of 1e-5 s, 1/1000 of the period).
+    for input in ["inverse+friction", "inverse"] {
+        let set = format!("tripod.input={input}");
+        let r = run("tripod_voltage.toml", &[&set]);
+        let s = &r.summary;
+        let rom = s.rom.as_ref().expect("model A with tip dynamics");
+        assert!(s.steady, "{input}: not steady");
+        assert!(
+            s.relative_error["mean_velocity"].abs() < 0.02,
+            "{input}: v̄ {} vs {}",
+            s.core.mean_velocity,
+            rom.mean_velocity
+        );
+        assert!(
+            s.relative_error["p2p_velocity"].abs() < 0.03,
+            "{input}: p2p {:?}",
+            s.relative_error
+        );
+        assert!(
+            (s.core.stick_fraction - rom.stick_fraction).abs() < 0.02,
+            "{input}: stick {} vs {}",
+            s.core.stick_fraction,
+            rom.stick_fraction
+        );
+        assert!(s.rom_note.is_none());
+    }
+}
+
+#[test]
+fn decoupled_voltage_legs_move_the_body_like_kinematic_tips() {
+    // K₁ = K₂ = 0: the legs do not feel the body, V_piezo makes them follow
+    // the waveform to the DAC error (< 1e-4 of the stroke), so the 3-D body
+    // must move as with kinematic tips. Both runs are within the engine's
+    // 1 % of model A; what separates them is the handling of the slip
+    // reversals (the voltage legs' group stick rule and backward step at a
+    // switch move a reversal by a step of 1/1000 period): measured v̄
+    // +0.27 %, p2p +0.9 %. Allowed: 0.6 % and 1.5 %.
+    let v = run(
+        "tripod_voltage.toml",
+        &["tripod.leg.k1=0", "tripod.leg.k2=0", "tripod.input=inverse"],
+    );
+    let k = run("tripod.toml", &[]);
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    let (vm, km) = (v.summary.core.mean_velocity, k.summary.core.mean_velocity);
+    let (vp, kp) = (v.summary.core.p2p_velocity, k.summary.core.p2p_velocity);
+    assert!(rel(vm, km) < 6e-3, "v̄ {vm} vs {km}");
+    assert!(rel(vp, kp) < 1.5e-2, "p2p {vp} vs {kp}");
+}
+
+#[test]
+fn voltage_runs_are_bit_identical() {
+    let a = run("tripod_voltage.toml", &["engine.cycles=3"]);
+    let b = run("tripod_voltage.toml", &["engine.cycles=3"]);
+    assert!(a.run.records == b.run.records);
+}
+
+#[test]
+fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
+    // MODEL §4: at φ = ½ the two friction forces cancel and the stage moves
+    // at constant velocity; model B's ratio dual/single is 0 (rounding). The
+    // voltage-driven stacks track the waveform to ~5e-5 of the stroke under
+    // the optimal inverse, so the residual oscillation must stay below 2 %
+    // of single mode's (measured 0.64 %; kinematic tips in 3-D: 0.34 %).
+    // Single mode is a stepper with both stacks together: its p2p is set by
+    // friction, within 1 % of the kinematic 3-D value (2.49 mm/s).
+    let path = scene_path("stage_voltage.toml");
+    let m = run_modes(&scene("stage_voltage.toml", &[]), &path, |_| {}).unwrap();
+    let s = &m.summary;
+    assert!(s.p2p_ratio < 0.02, "ratio {}", s.p2p_ratio);
+    assert!(
+        s.single.p2p_velocity > 1e-3,
+        "single-mode p2p {}",
+        s.single.p2p_velocity
+    );
+    assert!(s.dual.steady && s.single.steady);
+    assert!(s.rom_p2p_ratio.unwrap() < 1e-6);
+    let kinematic = run("stage.toml", &["drive.phase=0"]);
+    let k = kinematic.summary.core.p2p_velocity;
+    assert!(
+        (s.single.p2p_velocity - k).abs() < 0.01 * k,
+        "{} vs {k}",
+        s.single.p2p_velocity
+    );
+    assert!(m
+        .dual
+        .summary
+        .rom_note
+        .as_deref()
+        .unwrap()
+        .contains("model B has no tip dynamics"));
+}
