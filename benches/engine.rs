@@ -3,25 +3,32 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use piezostep::engine::run_engine;
+use piezostep::engine::EngineSetup;
 use piezostep::job::engine::engine_setup;
 use piezostep::job::scene_device;
-use piezostep::scene::load_scene;
+use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A shipped scene set up for one driven cycle without settling (the
+/// figure is the cost per step).
+fn one_cycle(name: &str) -> (Scene, PathBuf, EngineSetup) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(name);
+    let scene = load_scene(
+        &path,
+        &["engine.settle_time=0".into(), "engine.cycles=2".into()],
+    )
+    .unwrap();
+    let mut setup = engine_setup(&scene, &path).unwrap();
+    setup.duration = 1.0 / scene.drive.frequency;
+    (scene, path, setup)
+}
 
 fn engine(c: &mut Criterion) {
     for name in ["tripod.toml", "stage.toml"] {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("scenes")
-            .join(name);
-        // One driven cycle, no settling: the figure is the cost per step.
-        let scene = load_scene(
-            &path,
-            &["engine.settle_time=0".into(), "engine.cycles=2".into()],
-        )
-        .unwrap();
-        let mut setup = engine_setup(&scene, &path).unwrap();
-        setup.duration = 1.0 / scene.drive.frequency;
+        let (scene, path, setup) = one_cycle(name);
         let steps = (setup.duration / setup.solver.dt).round();
         let (device, _) = scene_device(&scene, &path).unwrap();
         let mut group = c.benchmark_group(format!("one_cycle/{}", name.trim_end_matches(".toml")));
@@ -56,16 +63,7 @@ fn tips(c: &mut Criterion) {
         let mut group = c.benchmark_group(format!("tips/{device}"));
         group.sample_size(10);
         for (label, name) in [("kinematic", kinematic), ("voltage", voltage)] {
-            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("scenes")
-                .join(name);
-            let scene = load_scene(
-                &path,
-                &["engine.settle_time=0".into(), "engine.cycles=2".into()],
-            )
-            .unwrap();
-            let mut setup = engine_setup(&scene, &path).unwrap();
-            setup.duration = 1.0 / scene.drive.frequency;
+            let (_, _, setup) = one_cycle(name);
             group.bench_function(label, |b| {
                 b.iter(|| black_box(run_engine(&setup, 1000, |_| {}).unwrap().records.len()))
             });

@@ -109,3 +109,32 @@ fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
         .unwrap()
         .contains("model B has no tip dynamics"));
 }
+
+#[test]
+fn modes_and_per_actuator_tips_reject_what_they_cannot_do() {
+    let out = common::piezostep(&[
+        "modes",
+        scene_path("tripod.toml").to_str().unwrap(),
+        "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("drive.phase") && err.contains("tripod.toml"),
+        "{err}"
+    );
+    let out = common::piezostep(&[
+        "run",
+        scene_path("stage_voltage.toml").to_str().unwrap(),
+        "--quiet",
+        "--no-rrd",
+        "--set",
+        "engine.tips=[\"voltage\"]",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("engine.tips") && err.contains("per actuator (2)"),
+        "{err}"
+    );
+}

@@ -112,15 +112,8 @@ pub fn steady_loads(scene: &Scene, samples: usize) -> Result<Vec<SteadyLoad>, Jo
         DeviceKind::Tripod => Device::Prescribed(stepper_system(&stepper_params(scene)?)),
         DeviceKind::Stage => Device::Prescribed(stage_system(&stage_params(scene)?)),
     };
-    let sim = &scene.simulation;
-    let s = analysis::from_rest(
-        &device,
-        sim.max_cycles,
-        sim.steady_tolerance,
-        sim.samples_per_cycle,
-    )?;
     let period = device.period();
-    let cycle = device.simulate(0.0, period, s.velocity(0.0), None)?;
+    let cycle = steady_cycle(&device, scene)?;
     let sample = |f: &dyn Fn(f64) -> f64| SampledSignal::sample(period, samples, f);
     Ok(match scene.device {
         DeviceKind::Tripod => vec![SteadyLoad {
@@ -134,6 +127,19 @@ pub fn steady_loads(scene: &Scene, samples: usize) -> Result<Vec<SteadyLoad>, Jo
             })
             .collect(),
     })
+}
+
+/// One steady period of `device` from t = 0 (run from rest to the steady
+/// state with the scene's simulation settings).
+fn steady_cycle(device: &Device, scene: &Scene) -> Result<crate::rom::Trajectory, JobError> {
+    let sim = &scene.simulation;
+    let s = analysis::from_rest(
+        device,
+        sim.max_cycles,
+        sim.steady_tolerance,
+        sim.samples_per_cycle,
+    )?;
+    Ok(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
 }
 
 /// The voltages a scene plays, one per signal, and how they were made.
@@ -245,15 +251,10 @@ fn continuous_plan(
     };
     let params = stepper_params(scene)?;
     let steady = if kind == InputKind::InverseFriction {
-        let device = Device::Prescribed(stepper_system(&params));
-        let sim = &scene.simulation;
-        let s = analysis::from_rest(
-            &device,
-            sim.max_cycles,
-            sim.steady_tolerance,
-            sim.samples_per_cycle,
-        )?;
-        Some(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
+        Some(steady_cycle(
+            &Device::Prescribed(stepper_system(&params)),
+            scene,
+        )?)
     } else {
         None
     };

@@ -51,15 +51,7 @@ impl FrfTable {
 
     /// Read the CSV described in the module docs.
     pub fn read(path: &Path) -> Result<Self, SignalFileError> {
-        let name = path.display().to_string();
-        let bad = |message: String| SignalFileError::Content {
-            path: name.clone(),
-            message,
-        };
-        let text = std::fs::read_to_string(path).map_err(|source| SignalFileError::Io {
-            path: name.clone(),
-            source,
-        })?;
+        let (text, bad) = super::signal::read_text(path)?;
         let mut reader = csv::Reader::from_reader(text.as_bytes());
         let mut table = FrfTable {
             frequency: Vec::new(),

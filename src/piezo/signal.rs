@@ -179,15 +179,7 @@ pub fn read_voltage_csv(
     period: f64,
     signals: usize,
 ) -> Result<Vec<SampledSignal>, SignalFileError> {
-    let name = path.display().to_string();
-    let bad = |message: String| SignalFileError::Content {
-        path: name.clone(),
-        message,
-    };
-    let text = std::fs::read_to_string(path).map_err(|source| SignalFileError::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let (text, bad) = read_text(path)?;
     let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
     let columns = reader
         .headers()
@@ -228,6 +220,21 @@ pub fn read_voltage_csv(
         .into_iter()
         .map(|v| SampledSignal { period, values: v })
         .collect())
+}
+
+/// A data file's text and the constructor of its content errors.
+pub fn read_text(
+    path: &Path,
+) -> Result<(String, impl Fn(String) -> SignalFileError), SignalFileError> {
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| SignalFileError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    Ok((text, move |message| SignalFileError::Content {
+        path: name.clone(),
+        message,
+    }))
 }
 
 fn check_time_column(times: &[f64], period: f64) -> Result<(), String> {
