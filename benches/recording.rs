@@ -30,7 +30,7 @@ fn recording(c: &mut Criterion) {
         group.bench_function("with_rrd", |b| {
             b.iter(|| {
                 let report = run_3d(&scene, &path, |_| {}).unwrap();
-                let rec = rerun_log::open(&dest, short, layout::engine_layout())
+                let rec = rerun_log::open(&dest, short, layout::engine_layout(false))
                     .unwrap()
                     .unwrap();
                 rerun_log::log_engine_report(&rec, &report).unwrap();

@@ -417,3 +417,36 @@ fn spawn_starts_the_viewer_on_path_and_streams_to_it() {
         dir.path(),
     );
 }
+
+#[test]
+fn voltage_run_records_the_played_voltage() {
+    // Voltage-driven legs: the recording carries the voltage of each signal
+    // (and the layout its plot) next to the usual series.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tv");
+    let o = output({
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"));
+        c.args([
+            "run",
+            scene_path("tripod_voltage.toml").to_str().unwrap(),
+            "--quiet",
+        ])
+        .args(["--set", "engine.cycles=2", "--out", out.to_str().unwrap()]);
+        c
+    });
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let body = out.join("engine_body.csv");
+    let mut entities = serde_json::Map::new();
+    entities.insert(
+        "/plots/voltage/signal_1".into(),
+        components(&["Scalars:scalars"]),
+    );
+    let checks = json!([series("/plots/velocity/body".into(), &body, "vy", None)]);
+    check(
+        &json!({
+            "rrd": out.join("tripod_voltage.rrd").display().to_string(),
+            "entities": entities, "series": checks, "transforms": [], "min_rows": 201,
+        }),
+        dir.path(),
+    );
+}

@@ -24,7 +24,7 @@ pub(super) fn run(
     let rec = rerun_log::open(
         &record.destination(&dir, &name),
         &name,
-        layout::engine_layout(),
+        layout::engine_layout(scene.voltage_driven()),
     )?;
     let report = run_3d_with_progress(args, &scene)?;
     write_engine_body(

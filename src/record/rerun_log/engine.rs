@@ -262,6 +262,22 @@ fn log_body_series(
             v.iter().copied(),
         )?;
     }
+    // The voltage each voltage-driven actuator is played, per signal.
+    let mut seen = Vec::new();
+    for (a, act) in report.setup.actuators.iter().enumerate() {
+        let Some(d) = act.dynamics.as_ref().filter(|d| !seen.contains(&d.signal)) else {
+            continue;
+        };
+        seen.push(d.signal);
+        series(
+            rec,
+            &format!("plots/voltage/signal_{}", d.signal + 1),
+            &format!("V signal {} ({})", d.signal + 1, act.joint),
+            colour::TIPS[a % colour::TIPS.len()],
+            index,
+            records.iter().map(|r| d.volts.at(r.t)),
+        )?;
+    }
     for (k, name) in ["yaw", "pitch", "roll"].into_iter().enumerate() {
         series(
             rec,

@@ -12,8 +12,8 @@ use rerun::blueprint::{
     Spatial3DView, StateTimelineView, TextDocumentView, TimePanel, TimeSeriesView, Vertical,
 };
 
-fn plots() -> ContainerLike {
-    Vertical::new([
+fn plots(voltage: bool) -> ContainerLike {
+    let mut views: Vec<ContainerLike> = vec![
         TimeSeriesView::new("Body velocity (m/s)")
             .with_origin("/plots/velocity")
             .into(),
@@ -26,8 +26,16 @@ fn plots() -> ContainerLike {
         StateTimelineView::new("Stick / slip")
             .with_origin("/states")
             .into(),
-    ])
-    .into()
+    ];
+    if voltage {
+        views.insert(
+            2,
+            TimeSeriesView::new("Actuator voltage (V)")
+                .with_origin("/plots/voltage")
+                .into(),
+        );
+    }
+    Vertical::new(views).into()
 }
 
 fn results() -> ContainerLike {
@@ -49,12 +57,13 @@ fn panels(b: Blueprint) -> Blueprint {
         .with_time_panel(TimePanel::new().with_timeline("sim_time"))
 }
 
-/// Layout of a 3-D run.
-pub fn engine_layout() -> Blueprint {
+/// Layout of a 3-D run (`voltage`: with the actuator-voltage plot of
+/// voltage-driven tips).
+pub fn engine_layout(voltage: bool) -> Blueprint {
     panels(Blueprint::new(
         Horizontal::new([
             Spatial3DView::new("Device").with_origin("/world").into(),
-            plots(),
+            plots(voltage),
             results(),
         ])
         .with_column_shares([0.4, 0.35, 0.25]),
@@ -64,6 +73,6 @@ pub fn engine_layout() -> Blueprint {
 /// Layout of a reduced-order run.
 pub fn rom_layout() -> Blueprint {
     panels(Blueprint::new(
-        Horizontal::new([plots(), results()]).with_column_shares([0.6, 0.4]),
+        Horizontal::new([plots(false), results()]).with_column_shares([0.6, 0.4]),
     ))
 }
