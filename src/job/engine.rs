@@ -283,7 +283,10 @@ fn rom_note(scene: &Scene, tips: &TipsSummary) -> Option<String> {
         (true, _, _) if scene.device == DeviceKind::Stage => Some(
             "model B has no tip dynamics: its tips follow the desired waveform (what the inputs aim at)".into(),
         ),
-        _ => Some("the ROM's tips are all kinematic or all voltage-driven (tripod.tip); this run mixes them".into()),
+        _ => Some(format!(
+            "the ROM's legs follow tripod.tip = \"{}\" for all three; this run's engine.tips differ",
+            if scene.tripod.tip == TipMode::Voltage { "voltage" } else { "kinematic" }
+        )),
     }
 }
 

@@ -130,7 +130,7 @@ impl Scene {
             t.leg_mass > 0.0 && 3.0 * t.leg_mass < t.total_mass,
             &format!("0 < 3 × leg_mass < total_mass = {} kg", t.total_mass),
         )?;
-        if t.tip == TipMode::Voltage {
+        if self.voltage_driven() {
             let l = &t.leg;
             c.positive("tripod.leg.omega", l.omega, "rad/s")?;
             c.check(
@@ -183,7 +183,7 @@ impl Scene {
                 "at least one actuator carrying load",
             )?;
         }
-        if s.tip == TipMode::Voltage {
+        if self.voltage_driven() {
             let k = &s.stack;
             for (i, w) in k.omega.iter().enumerate() {
                 c.positive(&format!("stage.stack.omega[{i}]"), *w, "rad/s")?;
