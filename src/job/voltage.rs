@@ -4,7 +4,6 @@
 //! against the actuators' input range.
 
 use super::{drive_waveform, stage_params, stepper_params, JobError};
-use crate::analysis;
 use crate::piezo::feedforward::OptimalSettings;
 use crate::piezo::signal::{apply_limits, read_voltage_csv};
 use crate::piezo::{
@@ -132,13 +131,7 @@ pub fn steady_loads(scene: &Scene, samples: usize) -> Result<Vec<SteadyLoad>, Jo
 /// One steady period of `device` from t = 0 (run from rest to the steady
 /// state with the scene's simulation settings).
 fn steady_cycle(device: &Device, scene: &Scene) -> Result<crate::rom::Trajectory, JobError> {
-    let sim = &scene.simulation;
-    let s = analysis::from_rest(
-        device,
-        sim.max_cycles,
-        sim.steady_tolerance,
-        sim.samples_per_cycle,
-    )?;
+    let (s, _) = super::steady_metrics(device, scene)?;
     Ok(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
 }
 
