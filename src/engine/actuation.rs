@@ -37,10 +37,14 @@
 //! substep, which for a slipping contact (kinetic, the same every substep)
 //! times the substep count is the step's impulse, but for a sticking one is
 //! not — the velocity change happens in the first substep and the last one
-//! holds almost nothing. So slipping actuators keep their measured kinetic
-//! force, and the sticking ones share what the body's momentum change
-//! `M (a − g)` leaves over (measured: the impulse reading missed 12 % of the
-//! tripod's friction in mixed stick/slip steps).
+//! holds almost nothing (and right after a switch not even a slipping
+//! contact's reading is kinetic yet: 1 N was read against μ_k N = 0.05 N).
+//! So slipping contacts count with the kinetic law `μ_k N ŝ`, and the
+//! sticking ones share what the body's momentum change `M (a − g)` leaves
+//! over (the impulse reading missed 12 % of the tripod's friction in mixed
+//! stick/slip steps). The tip step right after a group's stick/slip switch
+//! is a backward step ([`TipIntegrator::restart`]): the forcing jumps there.
+//!
 //! While the actuator's contacts stick, the lagged force would destabilise
 //! the coupling; [`crate::piezo::TipIntegrator`] predicts it with the
 //! added mass `β = K_f m_c + K_a` (body-relative tips) or `K_f m_c` (tips on a
