@@ -77,37 +77,54 @@ fn voltage_runs_are_bit_identical() {
 #[test]
 fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
     // MODEL §4: at φ = ½ the two friction forces cancel and the stage moves
-    // at constant velocity; model B's ratio dual/single is 0 (rounding). The
-    // voltage-driven stacks track the waveform to ~5e-5 of the stroke under
-    // the optimal inverse, so the residual oscillation must stay below 2 %
-    // of single mode's (measured 0.64 %; kinematic tips in 3-D: 0.34 %).
-    // Single mode is a stepper with both stacks together: its p2p is set by
-    // friction, within 1 % of the kinematic 3-D value (2.49 mm/s).
+    // at constant velocity; with prescribed tips model B's ratio dual/single
+    // is 0 (rounding). The voltage-driven stacks track the waveform to
+    // ~5e-5 of the stroke under the optimal inverse, so the residual
+    // oscillation must stay below 2 % of single mode's, in 3-D (measured
+    // 0.79 %; kinematic tips in 3-D: 0.34 %) and in model B with the same
+    // stack dynamics (0.40 %). Single mode is a stepper with both stacks
+    // together: its p2p is set by friction, within 1 % of the kinematic 3-D
+    // value (2.49 mm/s) and of model B with stack dynamics (0.14 %).
     let path = scene_path("stage_voltage.toml");
     let m = run_modes(&scene("stage_voltage.toml", &[]), &path, |_| {}).unwrap();
     let s = &m.summary;
     assert!(s.p2p_ratio < 0.02, "ratio {}", s.p2p_ratio);
+    let rom_ratio = s.rom_p2p_ratio.unwrap();
     assert!(
-        s.single.p2p_velocity > 1e-3,
-        "single-mode p2p {}",
-        s.single.p2p_velocity
+        rom_ratio < 0.02 && rom_ratio > 1e-4,
+        "ROM ratio {rom_ratio}"
     );
     assert!(s.dual.steady && s.single.steady);
-    assert!(s.rom_p2p_ratio.unwrap() < 1e-6);
     let kinematic = run("stage.toml", &["drive.phase=0"]);
     let k = kinematic.summary.core.p2p_velocity;
+    let single = s.single.p2p_velocity;
+    assert!((single - k).abs() < 0.01 * k, "{single} vs {k}");
+    let rom_single = s.single.rom_p2p_velocity.unwrap();
     assert!(
-        (s.single.p2p_velocity - k).abs() < 0.01 * k,
-        "{} vs {k}",
-        s.single.p2p_velocity
+        (single - rom_single).abs() < 0.01 * rom_single,
+        "{single} vs ROM {rom_single}"
     );
-    assert!(m
-        .dual
-        .summary
-        .rom_note
-        .as_deref()
-        .unwrap()
-        .contains("model B has no tip dynamics"));
+    // The same stacks, inputs and coupling in 3-D and model B: v̄ within 1 %
+    // in single mode (measured −0.18 %) and 2 % in dual mode (−1.1 %). Model
+    // B with prescribed tips misses single mode by 5.5 %: the friction load
+    // (K₁ = 1e3 /kg) pushes the stacks off the waveform, which the ROM now
+    // carries too. No `rom_note`: model B takes the scene's tips as they are.
+    for (report, tol) in [(&m.single, 0.01), (&m.dual, 0.02)] {
+        let e = report.summary.relative_error["mean_velocity"];
+        assert!(e.abs() < tol, "3-D vs model B {e:+.4}");
+        assert!(
+            report.summary.rom_note.is_none(),
+            "{:?}",
+            report.summary.rom_note
+        );
+    }
+    let e = m.single.summary.relative_error["mean_velocity"];
+    let prescribed = kinematic.rom.as_ref().unwrap().metrics.mean_velocity;
+    let off = s.single.mean_velocity / prescribed - 1.0;
+    assert!(
+        off.abs() > 3.0 * e.abs(),
+        "prescribed model B {off:+.4} vs {e:+.4}"
+    );
 }
 
 #[test]

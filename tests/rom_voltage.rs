@@ -13,7 +13,7 @@ fn tracking_error(sets: &[&str]) -> f64 {
     (0..=2000)
         .map(|k| {
             let t = s.cycle_start + s.period * k as f64 / 2000.0;
-            (s.trajectory.tip_state(t).unwrap().y + tip.position(t)).abs()
+            (s.trajectory.tip_states(t).unwrap()[0].y + tip.position(t)).abs()
         })
         .fold(0.0, f64::max)
 }

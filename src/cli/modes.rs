@@ -24,11 +24,14 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     }
     println!("piezostep modes — scene '{name}' (3-D engine)");
     for (label, m) in [("dual", &s.dual), ("single", &s.single)] {
+        let rom = |v: Option<f64>| v.map_or(String::new(), |v| format!(" (model B {})", mm_s(v)));
         println!(
-            "  {label:<7} φ = {:.3}  mean {}  p2p {}{}",
+            "  {label:<7} φ = {:.3}  mean {}{}  p2p {}{}{}",
             m.phase,
             mm_s(m.mean_velocity),
+            rom(m.rom_mean_velocity),
             mm_s(m.p2p_velocity),
+            rom(m.rom_p2p_velocity),
             if m.steady {
                 ""
             } else {
@@ -38,7 +41,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     }
     println!("  p2p ratio dual/single: {:.4} (3-D)", s.p2p_ratio);
     if let Some(r) = s.rom_p2p_ratio {
-        println!("                         {r:.4} (model B, tips on the desired waveform)");
+        println!("                         {r:.4} (model B, the same tips)");
     }
     println!("  summary {}", json.display());
     Ok(())

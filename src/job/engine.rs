@@ -272,22 +272,18 @@ pub struct EngineSummary {
     pub wall_time: f64,
 }
 
-/// Where the ROM compared with a run differs from it by construction.
+/// Where the ROM compared with a run differs from it by construction: the
+/// tripod's reduced model lumps the three legs into one, so it cannot
+/// follow per-leg `engine.tips` (the stage's model B takes them per stack).
 fn rom_note(scene: &Scene, tips: &TipsSummary) -> Option<String> {
-    let voltage = tips.modes.contains(&TipMode::Voltage);
-    let rom_voltage = voltage::voltage_driven(scene) && scene.device == DeviceKind::Tripod;
-    let all = tips.modes.iter().all(|m| *m == TipMode::Voltage);
-    match (voltage, rom_voltage, all) {
-        (false, _, _) => None,
-        (true, true, true) => None,
-        (true, _, _) if scene.device == DeviceKind::Stage => Some(
-            "model B has no tip dynamics: its tips follow the desired waveform (what the inputs aim at)".into(),
-        ),
-        _ => Some(format!(
+    let lumped = scene.tripod.tip;
+    let differs = tips.modes.iter().any(|m| *m != lumped);
+    (scene.device == DeviceKind::Tripod && differs).then(|| {
+        format!(
             "the ROM's legs follow tripod.tip = \"{}\" for all three; this run's engine.tips differ",
-            if scene.tripod.tip == TipMode::Voltage { "voltage" } else { "kinematic" }
-        )),
-    }
+            if lumped == TipMode::Voltage { "voltage" } else { "kinematic" }
+        )
+    })
 }
 
 /// A finished 3-D job.

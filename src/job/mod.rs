@@ -9,11 +9,13 @@ pub mod voltage;
 use crate::analysis::{
     self, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState, StickingSets,
 };
+use crate::piezo::{Coupling, SampledSignal};
+use crate::rom::dynamic::{ContactTip, ModalSystem, ModalTip, TipFrame};
 use crate::rom::stage::{half_period_velocity, stage_system, StageParams};
 use crate::rom::stepper::{
     position_oscillation_bound, stepper_system, velocity_oscillation_bound, StepperParams,
 };
-use crate::rom::tip::{VoltageInput, VoltageStepper};
+use crate::rom::tip::VoltageInput;
 use crate::rom::{Device, IntegrationError};
 use crate::scene::{DeviceKind, Scene, SceneError, TipMode};
 use crate::waveform::{Waveform, WaveformError};
@@ -79,37 +81,103 @@ pub fn stage_params(scene: &Scene) -> Result<StageParams, WaveformError> {
     })
 }
 
-/// Build the device of `plant`. A voltage-driven tripod plays `input` (the
-/// feedforward of the nominal scene, held fixed in the sensitivity study).
-pub fn build_device(plant: &Scene, input: Option<&VoltageInput>) -> Result<Device, JobError> {
-    match (plant.device, input) {
-        (DeviceKind::Tripod, Some(input)) if plant.tripod.tip == TipMode::Voltage => {
-            Ok(Device::Voltage(Box::new(VoltageStepper::new(
-                stepper_params(plant)?,
+/// Build the device of `plant` (read from `path`). Voltage-driven tips play
+/// `inputs`, one per signal (the feedforward of the nominal scene, held
+/// fixed in the sensitivity study); without inputs the tips follow the
+/// desired waveform.
+pub fn build_device(
+    plant: &Scene,
+    path: &Path,
+    inputs: Option<&[VoltageInput]>,
+) -> Result<Device, JobError> {
+    let modes = rom_tip_modes(plant);
+    match (plant.device, inputs) {
+        (DeviceKind::Tripod, Some(inputs)) if modes[0] == TipMode::Voltage => {
+            Ok(crate::rom::voltage_stepper(
+                &stepper_params(plant)?,
                 voltage::leg_model(plant),
-                input.clone(),
-            ))))
+                inputs[0].clone(),
+            ))
+        }
+        (DeviceKind::Stage, Some(inputs)) if modes.contains(&TipMode::Voltage) => {
+            voltage_stage(plant, path, inputs, &modes)
         }
         (DeviceKind::Tripod, _) => Ok(Device::Prescribed(stepper_system(&stepper_params(plant)?))),
         (DeviceKind::Stage, _) => Ok(Device::Prescribed(stage_system(&stage_params(plant)?))),
     }
 }
 
+/// The tip mode of each contact of the reduced-order model: the tripod's
+/// lumped legs follow `tripod.tip`; each of the stage's stacks follows
+/// `engine.tips` where the scene sets it, else `stage.tip`.
+pub fn rom_tip_modes(scene: &Scene) -> Vec<TipMode> {
+    match scene.device {
+        DeviceKind::Tripod => vec![scene.tripod.tip],
+        DeviceKind::Stage => scene
+            .engine
+            .as_ref()
+            .and_then(|e| e.tips.clone())
+            .filter(|t| t.len() == 2)
+            .unwrap_or(vec![scene.stage.tip; 2]),
+    }
+}
+
+/// Model B with stack dynamics (MODEL §4) for the stacks `modes` marks
+/// voltage-driven, with the coupled-in motion of the other stack.
+fn voltage_stage(
+    plant: &Scene,
+    path: &Path,
+    inputs: &[VoltageInput],
+    modes: &[TipMode],
+) -> Result<Device, JobError> {
+    let actuators = voltage::actuator_plant(plant, path)?;
+    let cross = match (&actuators.coupling, sampled(inputs)) {
+        (Coupling::None, _) | (_, None) => vec![None; inputs.len()],
+        (_, Some(played)) => actuators
+            .cross_motion(&played)
+            .into_iter()
+            .map(|[_, velocity]| Some(velocity))
+            .collect(),
+    };
+    let tips = (0..2)
+        .map(|i| match modes[i] {
+            TipMode::Kinematic => ContactTip::Prescribed,
+            TipMode::Voltage => ContactTip::Modal(Box::new(ModalTip {
+                model: voltage::stack_model(plant, i),
+                input: inputs[i].clone(),
+                frame: TipFrame::Base,
+                load_share: -1.0,
+                cross: cross[i].clone(),
+            })),
+        })
+        .collect();
+    let system = stage_system(&stage_params(plant)?);
+    Ok(Device::Voltage(Box::new(ModalSystem::new(system, tips))))
+}
+
+/// The DAC samples of every input (`None` if one is continuous).
+fn sampled(inputs: &[VoltageInput]) -> Option<Vec<SampledSignal>> {
+    inputs
+        .iter()
+        .map(|i| match i {
+            VoltageInput::Sampled(s) => Some(s.clone()),
+            VoltageInput::Continuous(_) => None,
+        })
+        .collect()
+}
+
 /// The device of a scene (at `path`) with its own nominal feedforward
-/// input. Model B has no tip dynamics: a voltage-driven stage's reduced
-/// model has its tips on the desired waveform (what the inputs aim at).
+/// inputs (one per signal; `None` with prescribed tips).
 pub fn scene_device(
     scene: &Scene,
     path: &Path,
-) -> Result<(Device, Option<VoltageInput>), JobError> {
-    let input = match (scene.device, scene.tripod.tip) {
-        (DeviceKind::Tripod, TipMode::Voltage) => {
-            let plan = voltage::plan_inputs(scene, path, scene.tripod.input)?;
-            plan.inputs.into_iter().next()
-        }
-        _ => None,
+) -> Result<(Device, Option<Vec<VoltageInput>>), JobError> {
+    let inputs = if rom_tip_modes(scene).contains(&TipMode::Voltage) {
+        Some(voltage::plan_inputs(scene, path, voltage::input_name(scene))?.inputs)
+    } else {
+        None
     };
-    Ok((build_device(scene, input.as_ref())?, input))
+    Ok((build_device(scene, path, inputs.as_deref())?, inputs))
 }
 
 /// Analytic reference values the run can be compared with.
@@ -220,9 +288,9 @@ pub fn default_region(device: &Device, steady: &SteadyState) -> (f64, f64) {
         Device::Voltage(_) => {
             for k in 0..=1000 {
                 let t = t0 + steady.period * k as f64 / 1000.0;
-                if let Some(tip) = steady.trajectory.tip_state(t) {
-                    lo = lo.min(-tip.v);
-                    hi = hi.max(-tip.v);
+                for u in steady.trajectory.contact_velocities(t) {
+                    lo = lo.min(u);
+                    hi = hi.max(u);
                 }
             }
         }
@@ -234,7 +302,7 @@ pub fn default_region(device: &Device, steady: &SteadyState) -> (f64, f64) {
 /// The steady cycle moved to start at t = 0, so that a map at offset τ finds
 /// the tip state at τ (only needed for voltage-driven tips).
 fn shift_reference(steady: &SteadyState) -> Option<crate::rom::Trajectory> {
-    steady.trajectory.tip_state(0.0)?;
+    steady.trajectory.tip_states(0.0)?;
     let mut tr = steady.trajectory.clone();
     let shift = steady.cycle_start;
     tr.segments
@@ -273,7 +341,7 @@ pub fn run_rom(
     let sensitivity = sensitivity(
         scene,
         path,
-        input.as_ref(),
+        input.as_deref(),
         metrics.mean_velocity,
         &mut progress,
     )?;
@@ -312,7 +380,7 @@ fn bounds(scene: &Scene, device: &Device) -> Bounds {
 pub fn sensitivity(
     scene: &Scene,
     path: &Path,
-    input: Option<&VoltageInput>,
+    inputs: Option<&[VoltageInput]>,
     nominal_velocity: f64,
     progress: &mut impl FnMut(&str),
 ) -> Result<Vec<SensitivityEntry>, JobError> {
@@ -325,7 +393,7 @@ pub fn sensitivity(
             // A plant whose μ_k is off upward keeps μ_s ≥ μ_k.
             plant.friction.mu_s = plant.friction.mu_s.max(plant.friction.mu_k);
             plant.validate(path)?;
-            let device = build_device(&plant, input)?;
+            let device = build_device(&plant, path, inputs)?;
             let (_, m) = steady_metrics(&device, &plant)?;
             out.push(SensitivityEntry {
                 key: key.clone(),
@@ -347,16 +415,20 @@ pub fn run_scan(scene: &Scene, path: &Path) -> Result<analysis::scanning::Scan, 
             path.display()
         ))
     })?;
-    if scene.device == DeviceKind::Tripod && scene.tripod.tip == TipMode::Voltage {
+    if rom_tip_modes(scene).contains(&TipMode::Voltage) {
+        let key = match scene.device {
+            DeviceKind::Tripod => "tripod.tip",
+            DeviceKind::Stage => "stage.tip (and engine.tips)",
+        };
         return Err(JobError::Engine(format!(
-            "{}: scanning with tripod.tip = \"voltage\" is not available; use \"kinematic\"",
+            "{}: scanning with voltage-driven tips is not available; set {key} = \"kinematic\"",
             path.display()
         )));
     }
     let mut reverse = scene.clone();
     reverse.drive.direction = -scene.drive.direction;
-    let forward = build_device(scene, None)?;
-    let backward = build_device(&reverse, None)?;
+    let forward = build_device(scene, path, None)?;
+    let backward = build_device(&reverse, path, None)?;
     let (s_fwd, _) = steady_metrics(&forward, scene)?;
     let (s_bwd, _) = steady_metrics(&backward, &reverse)?;
     analysis::scanning::scan(

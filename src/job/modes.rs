@@ -21,7 +21,10 @@ pub struct ModeFigures {
     pub p2p_velocity: f64,
     /// Whether the 3-D run's last cycle is steady.
     pub steady: bool,
-    /// Reduced-order p2p velocity, m/s (model B: tips on the desired waveform).
+    /// Model B's mean velocity with the same tips (prescribed or with
+    /// stack dynamics), m/s.
+    pub rom_mean_velocity: Option<f64>,
+    /// Model B's p2p velocity, m/s.
     pub rom_p2p_velocity: Option<f64>,
 }
 
@@ -36,7 +39,7 @@ pub struct ModesSummary {
     pub single: ModeFigures,
     /// 3-D p2p velocity, dual over single.
     pub p2p_ratio: f64,
-    /// The reduced-order model's ratio.
+    /// Model B's ratio.
     pub rom_p2p_ratio: Option<f64>,
 }
 
@@ -56,6 +59,7 @@ fn figures(r: &EngineReport, phase: f64) -> ModeFigures {
         mean_velocity: r.summary.core.mean_velocity,
         p2p_velocity: r.summary.core.p2p_velocity,
         steady: r.summary.steady,
+        rom_mean_velocity: r.summary.rom.as_ref().map(|c| c.mean_velocity),
         rom_p2p_velocity: r.summary.rom.as_ref().map(|c| c.p2p_velocity),
     }
 }

@@ -43,6 +43,15 @@ impl SampledSignal {
         self.values[k] * (1.0 - w) + self.values[(k + 1) % n] * w
     }
 
+    /// Slope of the interpolated signal at `t` (that of the sample interval
+    /// holding `t`), per second.
+    pub fn slope(&self, t: f64) -> f64 {
+        let n = self.values.len();
+        let h = self.spacing();
+        let k = ((t.rem_euclid(self.period) / h).floor() as usize).min(n - 1);
+        (self.values[(k + 1) % n] - self.values[k]) / h
+    }
+
     /// The next sample instant strictly after `t` (a kink of the
     /// interpolated signal), s.
     pub fn next_sample_after(&self, t: f64) -> f64 {

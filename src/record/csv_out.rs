@@ -3,8 +3,9 @@
 //! `c{i}_u` the body velocity at which contact `i` does not slide (a stage
 //! tip's velocity; `−ẏ_p` for the tripod), `c{i}_sliding` = `v − c{i}_u`,
 //! `c{i}_friction` (N, on the body), `c{i}_stick` (1 stick, 0 slip); for
-//! voltage-driven tips also `tip_y` (m) and `tip_v` (m/s), the simulated
-//! deflection `y_p` and its rate.
+//! voltage-driven tips also each actuator's tip deflection and its rate,
+//! `tip_y` (m) and `tip_v` (m/s) for the tripod's legs (`y_p`), `tip1_y`,
+//! `tip1_v`, `tip2_y`, `tip2_v` for the stage's stacks.
 
 use crate::analysis::PoincareMap;
 use crate::rom::{ContactState, Trajectory};
@@ -44,15 +45,20 @@ impl TimeSeriesTable {
     /// Sample `tr` as `spec` says.
     pub fn sample(tr: &Trajectory, spec: TimeSeriesSpec) -> Self {
         let n = tr.system.contacts.len();
-        let voltage = tr.tip_state(spec.start).is_some();
+        let tips = tr.tip_states(spec.start).map_or(0, |t| t.len());
         let mut header: Vec<String> = ["t", "y", "v", "a"].iter().map(|s| s.to_string()).collect();
         for i in 1..=n {
             for col in ["u", "sliding", "friction", "stick"] {
                 header.push(format!("c{i}_{col}"));
             }
         }
-        if voltage {
-            header.extend(["tip_y".to_string(), "tip_v".to_string()]);
+        for i in 1..=tips {
+            let name = if tips == 1 {
+                String::new()
+            } else {
+                i.to_string()
+            };
+            header.extend([format!("tip{name}_y"), format!("tip{name}_v")]);
         }
         let period = tr.system.period();
         let count =
@@ -82,12 +88,9 @@ fn sample_row(tr: &Trajectory, t: f64, t_shift: f64, y_shift: f64) -> Vec<f64> {
     let s = tr.state(t);
     let mut row = vec![t - t_shift, s.y - y_shift, s.v, s.a];
     let forces = tr.friction_forces(t);
-    let tip = tr.tip_state(t);
+    let velocities = tr.contact_velocities(t);
     for (i, state) in tr.contact_states(t).iter().enumerate() {
-        let u = match tip {
-            Some(tip) => -tip.v,
-            None => tr.system.contacts[i].tip.velocity(t),
-        };
+        let u = velocities[i];
         row.extend([
             u,
             s.v - u,
@@ -95,7 +98,7 @@ fn sample_row(tr: &Trajectory, t: f64, t_shift: f64, y_shift: f64) -> Vec<f64> {
             if state.is_stick() { 1.0 } else { 0.0 },
         ]);
     }
-    if let Some(tip) = tip {
+    for tip in tr.tip_states(t).unwrap_or_default() {
         row.extend([tip.y, tip.v]);
     }
     row

@@ -4,9 +4,11 @@
 //! - [`stepper`]: model A, the tripod with body-relative tips (MODEL §3);
 //! - [`stage`]: model B, the stage on two stack tips (MODEL §4);
 //! - [`events`]: the exact event-driven integrator (prescribed tips);
-//! - [`tip`]: the voltage-driven tip dynamics of model A (modal ODE);
+//! - [`dynamic`]: both models with voltage-driven (modal) tips;
+//! - [`tip`]: the voltages those tips are played;
 //! - [`reference`](mod@reference): a plain fixed-step integrator kept for cross-checks.
 
+pub mod dynamic;
 pub mod events;
 pub mod reference;
 pub mod stage;
@@ -20,16 +22,19 @@ pub use trajectory::{BodyState, Motion, Segment, Trajectory};
 pub mod ode;
 pub mod tip;
 
-use tip::VoltageStepper;
+use crate::piezo::TipModel;
+use dynamic::{ContactTip, ModalSystem, ModalTip, TipFrame};
+use stepper::{stepper_system, StepperParams};
+use tip::VoltageInput;
 
 /// A reduced-order device: prescribed tips (exact, event-driven) or
-/// voltage-driven tips (model A with tip dynamics).
+/// voltage-driven tips (model A or B with tip dynamics).
 #[derive(Clone, Debug)]
 pub enum Device {
     /// Tips follow their waveforms exactly.
     Prescribed(FrictionSystem),
-    /// Model A with the modal tip dynamics driven by a voltage.
-    Voltage(Box<VoltageStepper>),
+    /// Modal tip dynamics driven by a voltage.
+    Voltage(Box<ModalSystem>),
 }
 
 impl Device {
@@ -60,11 +65,27 @@ impl Device {
         match self {
             Device::Prescribed(sys) => simulate(sys, t0, t1, v0),
             Device::Voltage(v) => {
-                let tip = reference
-                    .and_then(|r| r.tip_state(t0))
-                    .unwrap_or_else(|| v.rest_tip(t0));
-                v.simulate(t0, t1, v0, tip)
+                let tips = reference
+                    .and_then(|r| r.tip_states(t0))
+                    .unwrap_or_else(|| v.rest_tips(t0));
+                v.simulate(t0, t1, v0, &tips)
             }
         }
     }
+}
+
+/// Model A with the legs' modal dynamics (MODEL §3): `plant` (its `drive`
+/// is the desired deflection), leg model `leg`, playing `input`.
+pub fn voltage_stepper(plant: &StepperParams, leg: TipModel, input: VoltageInput) -> Device {
+    let tip = ModalTip {
+        model: leg,
+        input,
+        frame: TipFrame::Body,
+        load_share: 1.0 / 3.0,
+        cross: None,
+    };
+    Device::Voltage(Box::new(ModalSystem::new(
+        stepper_system(plant),
+        vec![ContactTip::Modal(Box::new(tip))],
+    )))
 }

@@ -26,14 +26,24 @@ pub enum Motion {
     Integrated(Box<IntegratedStep>),
 }
 
-/// End states of one integration step of the voltage-driven model.
+/// End states of one integration step of a model with voltage-driven tips.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IntegratedStep {
     /// Body position, velocity, acceleration at the start and the end.
     pub body: [BodyState; 2],
-    /// Tip deflection `y_p` (m), velocity (m/s), acceleration (m/s²) at both ends.
+    /// Per contact, at both ends.
+    pub contacts: Vec<ContactEnds>,
+}
+
+/// One contact's end states over an integration step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ContactEnds {
+    /// The actuator's tip deflection `y` (m), velocity (m/s), acceleration
+    /// (m/s²): the modal state, or the waveform for a prescribed tip.
     pub tip: [BodyState; 2],
-    /// Friction force on the body at both ends, N.
+    /// Velocity at which the contact does not slide (m/s) and its rate (m/s²).
+    pub velocity: [(f64, f64); 2],
+    /// Friction force on the body, N.
     pub friction: [f64; 2],
 }
 
@@ -110,13 +120,53 @@ impl Trajectory {
         segment_state(&self.system, self.segment_at(t), t)
     }
 
-    /// Tip deflection state at `t` for the voltage-driven model (`None` for
-    /// prescribed tips, whose motion is the waveform).
-    pub fn tip_state(&self, t: f64) -> Option<BodyState> {
+    /// Tip state of each contact's actuator at `t` for a model with
+    /// voltage-driven tips (`None` for prescribed-tip trajectories, whose
+    /// tips are the waveforms).
+    pub fn tip_states(&self, t: f64) -> Option<Vec<BodyState>> {
         let seg = self.segment_at(t);
         match &seg.motion {
-            Motion::Integrated(step) => Some(hermite(&step.tip, seg.t1 - seg.t0, t - seg.t0)),
+            Motion::Integrated(step) => Some(
+                step.contacts
+                    .iter()
+                    .map(|c| hermite(&c.tip, seg.t1 - seg.t0, t - seg.t0))
+                    .collect(),
+            ),
             _ => None,
+        }
+    }
+
+    /// Velocity at which each contact does not slide at `t`, m/s: the tip
+    /// velocity (`−ẏ_p` for body-carried tips).
+    pub fn contact_velocities(&self, t: f64) -> Vec<f64> {
+        let seg = self.segment_at(t);
+        match &seg.motion {
+            Motion::Integrated(step) => step
+                .contacts
+                .iter()
+                .map(|c| {
+                    let [(v0, a0), (v1, a1)] = c.velocity;
+                    let ends = [
+                        BodyState {
+                            y: 0.0,
+                            v: v0,
+                            a: a0,
+                        },
+                        BodyState {
+                            y: 0.0,
+                            v: v1,
+                            a: a1,
+                        },
+                    ];
+                    hermite_velocity(&ends, seg.t1 - seg.t0).eval(t - seg.t0)
+                })
+                .collect(),
+            _ => self
+                .system
+                .contacts
+                .iter()
+                .map(|c| c.tip.velocity(t))
+                .collect(),
         }
     }
 
@@ -126,7 +176,11 @@ impl Trajectory {
         let sys = &self.system;
         if let Motion::Integrated(step) = &seg.motion {
             let w = ((t - seg.t0) / (seg.t1 - seg.t0)).clamp(0.0, 1.0);
-            return vec![step.friction[0] * (1.0 - w) + step.friction[1] * w];
+            return step
+                .contacts
+                .iter()
+                .map(|c| c.friction[0] * (1.0 - w) + c.friction[1] * w)
+                .collect();
         }
         let stuck: Vec<usize> = (0..seg.states.len())
             .filter(|&i| seg.states[i].is_stick())

@@ -490,7 +490,11 @@ impl Scene {
         if let Some(keys) = &self.analysis.sensitivity_keys {
             return keys.clone();
         }
-        let keys: &[&str] = match (self.device, self.tripod.tip) {
+        let tip = match self.device {
+            DeviceKind::Tripod => self.tripod.tip,
+            DeviceKind::Stage => self.stage.tip,
+        };
+        let keys: &[&str] = match (self.device, tip) {
             (DeviceKind::Tripod, TipMode::Voltage) => &[
                 "tripod.leg.omega",
                 "tripod.leg.zeta",
@@ -498,7 +502,13 @@ impl Scene {
                 "friction.mu_k",
             ],
             (DeviceKind::Tripod, TipMode::Kinematic) => &["tripod.total_mass", "friction.mu_k"],
-            (DeviceKind::Stage, _) => &["stage.mass", "friction.mu_k"],
+            (DeviceKind::Stage, TipMode::Voltage) => &[
+                "stage.stack.omega[0]",
+                "stage.stack.zeta",
+                "stage.mass",
+                "friction.mu_k",
+            ],
+            (DeviceKind::Stage, TipMode::Kinematic) => &["stage.mass", "friction.mu_k"],
         };
         keys.iter().map(|s| s.to_string()).collect()
     }

@@ -1,0 +1,616 @@
+//! The reduced-order models with voltage-driven tips (MODEL §3, §4): the 1-D
+//! friction system of [`super::system`] whose contacts are dragged toward
+//! the velocity of a *modal* tip instead of a prescribed waveform,
+//!
+//! `ÿ_i + 2ζω ẏ_i + ω² y_i = K_a ÿ_b + K_f F_i^tip + K_V V_i(t)`,
+//!
+//! co-integrated with the body `M ÿ_b = Σ F_i + F_ext` under the Coulomb law.
+//! One description serves both devices:
+//!
+//! - model A (tripod): one contact, the three legs lumped; the tip is
+//!   carried by the body, so the contact does not slide when `ẏ_b = −ẏ_p`,
+//!   and each leg feels a third of the friction on the body (`K₂ F/3`) and
+//!   the body's acceleration (`K₁ ÿ_b`);
+//! - model B (stage): two contacts on stacks standing on the fixed base; the
+//!   stage sticks to stack `i` when `ẏ_s = ẏ_i + c_i(t)` (`c_i` the steady
+//!   motion coupled in from the other stack, as in the engine), and the
+//!   stack feels the reaction `−F_i`. Either stack may instead follow its
+//!   prescribed waveform (`engine.tips` mixes both).
+//!
+//! While a set `S` of contacts sticks, the body's acceleration and the
+//! sticking forces solve the linear system "body momentum, and for each
+//! `j ∈ S`: body acceleration = contact acceleration" (the tips' compliance
+//! makes the split among several sticking contacts determinate; only rigid
+//! tips leave it open, and then it is shared by normal load as in the
+//! prescribed model). Between switches the motion is smooth and integrated
+//! by adaptive Dormand–Prince steps, which also stop at every DAC sample
+//! (the input's kinks); switching instants are located by re-stepping from
+//! the last accepted state (Illinois on the step size).
+
+use super::events::IntegrationError;
+use super::ode::{dopri5_step, Step};
+use super::system::{ContactState, FrictionSystem};
+use super::tip::VoltageInput;
+use super::trajectory::{BodyState, ContactEnds, IntegratedStep, Motion, Segment, Trajectory};
+use crate::piezo::{SampledSignal, TipModel};
+use crate::poly::{illinois, Bracket};
+use nalgebra::{DMatrix, DVector};
+
+/// Where an actuator stands, which fixes the velocity its contact drags
+/// the body toward.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TipFrame {
+    /// Carried by the moving body (the tripod's legs): the contact does not
+    /// slide when `ẏ_b = −ẏ_p`, and the tip feels the body's acceleration.
+    Body,
+    /// On the fixed base (the stage's stacks): no sliding when `ẏ_s = ẏ_i`.
+    Base,
+}
+
+/// A voltage-driven tip of one contact.
+#[derive(Clone, Debug)]
+pub struct ModalTip {
+    /// The plant's modal model.
+    pub model: TipModel,
+    /// The voltage played.
+    pub input: VoltageInput,
+    /// Where the actuator stands.
+    pub frame: TipFrame,
+    /// The force the modal equation's `F` is per unit friction force on the
+    /// body: `1/3` for each of the tripod's legs (MODEL §3's `K₂ F/3`), `−1`
+    /// for a stack (the reaction of the stage's friction).
+    pub load_share: f64,
+    /// Steady velocity coupled in from the other actuator, m/s (MODEL §1B's
+    /// G₁₂, G₂₁; see [`crate::piezo::coupling`]), added to the tip's own.
+    pub cross: Option<SampledSignal>,
+}
+
+impl ModalTip {
+    fn sign(&self) -> f64 {
+        match self.frame {
+            TipFrame::Body => -1.0,
+            TipFrame::Base => 1.0,
+        }
+    }
+
+    /// Body-acceleration gain as the contact feels it.
+    fn accel_gain(&self) -> f64 {
+        match self.frame {
+            TipFrame::Body => self.model.accel_gain,
+            TipFrame::Base => 0.0,
+        }
+    }
+
+    /// Tip gain per unit friction force on the body, (m/s²)/N.
+    fn force_gain(&self) -> f64 {
+        self.model.force_gain * self.load_share
+    }
+
+    fn cross_velocity(&self, t: f64) -> (f64, f64) {
+        self.cross
+            .as_ref()
+            .map_or((0.0, 0.0), |c| (c.at(t), c.slope(t)))
+    }
+
+    /// Next kink of the voltage or the coupled-in motion after `t`, s.
+    fn next_discontinuity(&self, t: f64) -> f64 {
+        let cross = self
+            .cross
+            .as_ref()
+            .map_or(f64::INFINITY, |c| c.next_sample_after(t));
+        self.input.next_discontinuity(t).min(cross)
+    }
+
+    /// The tip at rest under the voltage at `t`: static deflection `K_DC V`.
+    pub fn at_rest(&self, t: f64) -> BodyState {
+        BodyState {
+            y: self.model.dc_gain() * self.input.voltage(t),
+            v: 0.0,
+            a: 0.0,
+        }
+    }
+}
+
+/// How one contact's tip moves.
+#[derive(Clone, Debug)]
+pub enum ContactTip {
+    /// Along the friction system's prescribed waveform.
+    Prescribed,
+    /// As a voltage-driven modal tip.
+    Modal(Box<ModalTip>),
+}
+
+/// Most contacts the state vector holds (model B has two).
+pub const MAX_CONTACTS: usize = 2;
+
+/// Body `[y_b, v_b]`, then `[y_i, v_i]` per contact (unused for prescribed tips).
+type State = [f64; 2 + 2 * MAX_CONTACTS];
+
+/// A friction system with (some) voltage-driven tips.
+#[derive(Clone, Debug)]
+pub struct ModalSystem {
+    /// The prescribed-tip counterpart: mass, loads, friction, external force
+    /// and the desired waveforms (the prescribed contacts' actual motion).
+    system: FrictionSystem,
+    /// One entry per contact.
+    tips: Vec<ContactTip>,
+}
+
+/// Everything the right-hand side yields at one instant.
+struct Rates {
+    dx: State,
+    /// Friction force on the body per contact, N.
+    friction: [f64; MAX_CONTACTS],
+    /// Velocity and acceleration at which each contact does not slide.
+    contact: [(f64, f64); MAX_CONTACTS],
+}
+
+impl ModalSystem {
+    /// `system` with its contacts' tips as given by `tips` (one per contact,
+    /// at most [`MAX_CONTACTS`]).
+    ///
+    /// # Panics
+    /// If the counts differ or exceed [`MAX_CONTACTS`] (a programming error:
+    /// the devices are built by [`crate::job`]).
+    pub fn new(system: FrictionSystem, tips: Vec<ContactTip>) -> Self {
+        assert!(tips.len() == system.contacts.len() && tips.len() <= MAX_CONTACTS);
+        ModalSystem { system, tips }
+    }
+
+    /// The prescribed-tip system with the same plant (period, loads, the
+    /// analysis's potential sticking set).
+    pub fn system(&self) -> &FrictionSystem {
+        &self.system
+    }
+
+    /// The tips, one per contact.
+    pub fn tips(&self) -> &[ContactTip] {
+        &self.tips
+    }
+
+    /// Every modal tip at rest under its voltage at `t` (prescribed ones on
+    /// their waveform).
+    pub fn rest_tips(&self, t: f64) -> Vec<BodyState> {
+        (0..self.tips.len())
+            .map(|i| match &self.tips[i] {
+                ContactTip::Modal(m) => m.at_rest(t),
+                ContactTip::Prescribed => self.waveform_state(i, t),
+            })
+            .collect()
+    }
+
+    fn waveform_state(&self, i: usize, t: f64) -> BodyState {
+        let w = &self.system.contacts[i].tip;
+        BodyState {
+            y: w.position(t),
+            v: w.velocity(t),
+            a: w.acceleration(t),
+        }
+    }
+
+    /// Velocity at which contact `i` does not slide, and its rate, for the
+    /// tip state in `x` and tip acceleration `tip_accel`.
+    fn contact_motion(&self, i: usize, t: f64, x: &State, tip_accel: f64) -> (f64, f64) {
+        match &self.tips[i] {
+            ContactTip::Prescribed => {
+                let w = &self.system.contacts[i].tip;
+                (w.velocity(t), w.acceleration(t))
+            }
+            ContactTip::Modal(m) => {
+                let (c, dc) = m.cross_velocity(t);
+                (m.sign() * x[3 + 2 * i] + c, m.sign() * tip_accel + dc)
+            }
+        }
+    }
+
+    /// Modal tip acceleration without the body and friction terms.
+    fn free_accel(m: &ModalTip, t: f64, x: &State, i: usize) -> f64 {
+        let tip = (x[2 + 2 * i], x[3 + 2 * i]);
+        m.model.accel(tip, 0.0, 0.0, m.input.voltage(t))
+    }
+
+    /// Derivatives, friction forces and contact motion with contact states
+    /// `states`.
+    fn rates(&self, states: &[ContactState], t: f64, x: &State) -> Rates {
+        let n = self.tips.len();
+        let sys = &self.system;
+        let mut friction = [0.0; MAX_CONTACTS];
+        for (i, s) in states.iter().enumerate() {
+            if let ContactState::Slip(sign) = s {
+                friction[i] = sys.contacts[i].kinetic_force(*sign);
+            }
+        }
+        let stuck: Vec<usize> = (0..n).filter(|&i| states[i].is_stick()).collect();
+        let body_accel = if stuck.is_empty() {
+            (sys.external_force + friction.iter().sum::<f64>()) / sys.mass
+        } else {
+            self.solve_stick(&stuck, t, x, &mut friction)
+        };
+        let mut dx = [0.0; 2 + 2 * MAX_CONTACTS];
+        dx[0] = x[1];
+        dx[1] = body_accel;
+        let mut contact = [(0.0, 0.0); MAX_CONTACTS];
+        for i in 0..n {
+            let mut tip_accel = 0.0;
+            if let ContactTip::Modal(m) = &self.tips[i] {
+                tip_accel = Self::free_accel(m, t, x, i)
+                    + m.accel_gain() * body_accel
+                    + m.force_gain() * friction[i];
+                dx[2 + 2 * i] = x[3 + 2 * i];
+                dx[3 + 2 * i] = tip_accel;
+            }
+            contact[i] = self.contact_motion(i, t, x, tip_accel);
+        }
+        Rates {
+            dx,
+            friction,
+            contact,
+        }
+    }
+
+    /// Body acceleration while the contacts `stuck` stick; fills their
+    /// friction forces (the others' kinetic forces are already in `friction`).
+    ///
+    /// Unknowns `[ÿ_b, F_j…]`: `M ÿ_b − Σ F_j = F_ext + Σ F_slip`, and per
+    /// sticking contact `ÿ_b = u̇_j`, which for a modal tip reads
+    /// `(1 − σ K_a) ÿ_b − σ K_f' F_j = σ f_j + ċ_j` (σ = ∓1 by frame, `f_j`
+    /// the free tip acceleration, `K_f'` the gain per unit body force).
+    fn solve_stick(
+        &self,
+        stuck: &[usize],
+        t: f64,
+        x: &State,
+        friction: &mut [f64; MAX_CONTACTS],
+    ) -> f64 {
+        let sys = &self.system;
+        let k = stuck.len() + 1;
+        let mut a = DMatrix::<f64>::zeros(k, k);
+        let mut b = DVector::<f64>::zeros(k);
+        a[(0, 0)] = sys.mass;
+        b[0] = sys.external_force + friction.iter().sum::<f64>();
+        for (r, &j) in stuck.iter().enumerate() {
+            a[(0, r + 1)] = -1.0;
+            match &self.tips[j] {
+                ContactTip::Prescribed => {
+                    a[(r + 1, 0)] = 1.0;
+                    b[r + 1] = sys.contacts[j].tip.acceleration(t);
+                }
+                ContactTip::Modal(m) => {
+                    let sigma = m.sign();
+                    let (_, dc) = m.cross_velocity(t);
+                    a[(r + 1, 0)] = 1.0 - sigma * m.accel_gain();
+                    a[(r + 1, r + 1)] = -sigma * m.force_gain();
+                    b[r + 1] = sigma * Self::free_accel(m, t, x, j) + dc;
+                }
+            }
+        }
+        if let Some(sol) = a.clone().lu().solve(&b) {
+            if sol.iter().all(|v| v.is_finite()) {
+                for (r, &j) in stuck.iter().enumerate() {
+                    friction[j] = sol[r + 1];
+                }
+                return sol[0];
+            }
+        }
+        // Rigid tips (K_f = 0) sticking together: the lead contact's row
+        // fixes the acceleration, the split of the force is indeterminate.
+        let accel = b[1] / a[(1, 0)];
+        let total = sys.mass * accel - b[0];
+        let load: f64 = stuck.iter().map(|&j| sys.contacts[j].normal_load).sum();
+        for &j in stuck {
+            friction[j] = total * sys.contacts[j].normal_load / load;
+        }
+        accel
+    }
+
+    /// Per contact: positive while its state continues (sliding on in its
+    /// direction, or static friction holding).
+    fn margins(&self, states: &[ContactState], t: f64, x: &State) -> [f64; MAX_CONTACTS] {
+        let r = self.rates(states, t, x);
+        let mut g = [f64::INFINITY; MAX_CONTACTS];
+        for (i, s) in states.iter().enumerate() {
+            g[i] = match s {
+                ContactState::Slip(sign) => sign * (x[1] - r.contact[i].0),
+                ContactState::Stick => self.system.contacts[i].static_limit() - r.friction[i].abs(),
+            };
+        }
+        g
+    }
+
+    /// New contact states at a switch at `t`: the contacts whose margin is
+    /// gone change (a slip that reached zero sliding tries to stick, a
+    /// stick past its limit slips); then, while some sticking contact needs
+    /// more than μ_s N, the one furthest past its limit slips against the
+    /// force it would need. A contact that starts to stick snaps the state
+    /// onto exact zero sliding (the body, or its tip if another contact
+    /// already carries the body).
+    fn resolve(&self, old: &[ContactState], t: f64, x: &mut State) -> Vec<ContactState> {
+        let g = self.margins(old, t, x);
+        let mut states = old.to_vec();
+        for i in 0..states.len() {
+            if g[i] > 0.0 {
+                continue;
+            }
+            states[i] = match old[i] {
+                ContactState::Slip(_) => {
+                    self.snap_to_stick(&states, i, t, x);
+                    ContactState::Stick
+                }
+                ContactState::Stick => {
+                    let f = self.rates(old, t, x).friction[i];
+                    ContactState::Slip(-f.signum())
+                }
+            };
+        }
+        self.release_overloaded(&mut states, t, x);
+        states
+    }
+
+    fn snap_to_stick(&self, states: &[ContactState], i: usize, t: f64, x: &mut State) {
+        let others_stick = states
+            .iter()
+            .enumerate()
+            .any(|(j, s)| j != i && s.is_stick());
+        let (u, _) = self.contact_motion(i, t, x, 0.0);
+        match &self.tips[i] {
+            ContactTip::Modal(m) if others_stick => {
+                let (c, _) = m.cross_velocity(t);
+                x[3 + 2 * i] = m.sign() * (x[1] - c);
+            }
+            _ => x[1] = u,
+        }
+    }
+
+    fn release_overloaded(&self, states: &mut [ContactState], t: f64, x: &State) {
+        for _ in 0..states.len() {
+            let r = self.rates(states, t, x);
+            let worst = (0..states.len())
+                .filter(|&i| states[i].is_stick())
+                .map(|i| {
+                    let excess = r.friction[i].abs() / self.system.contacts[i].static_limit();
+                    (i, excess)
+                })
+                .filter(|&(_, e)| e > 1.0)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let Some((i, _)) = worst else { return };
+            states[i] = ContactState::Slip(-r.friction[i].signum());
+        }
+    }
+
+    /// Initial contact states: slipping where the contact slides, else
+    /// resolved as at a switch.
+    fn initial_states(&self, t: f64, x: &mut State) -> Vec<ContactState> {
+        let scale_v = self.velocity_scale();
+        let n = self.tips.len();
+        let mut states = vec![ContactState::Slip(1.0); n];
+        let mut touching = Vec::new();
+        for (i, s) in states.iter_mut().enumerate() {
+            let (u, _) = self.contact_motion(i, t, x, 0.0);
+            let rel = x[1] - u;
+            if rel.abs() <= 1e-14 * scale_v {
+                touching.push(i);
+            } else {
+                *s = ContactState::Slip(rel.signum());
+            }
+        }
+        for i in touching {
+            self.snap_to_stick(&states, i, t, x);
+            states[i] = ContactState::Stick;
+        }
+        self.release_overloaded(&mut states, t, x);
+        states
+    }
+
+    fn velocity_scale(&self) -> f64 {
+        self.system
+            .contacts
+            .iter()
+            .map(|c| c.tip.peak_velocity())
+            .fold(1e-12, f64::max)
+    }
+
+    fn next_discontinuity(&self, t: f64) -> f64 {
+        self.tips
+            .iter()
+            .map(|tip| match tip {
+                ContactTip::Modal(m) => m.next_discontinuity(t),
+                ContactTip::Prescribed => f64::INFINITY,
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Components integrated: the body and every modal tip.
+    fn active(&self) -> Vec<usize> {
+        let mut active = vec![0, 1];
+        for (i, tip) in self.tips.iter().enumerate() {
+            if matches!(tip, ContactTip::Modal(_)) {
+                active.extend([2 + 2 * i, 3 + 2 * i]);
+            }
+        }
+        active
+    }
+
+    /// Integrate from `t_start` to `t_end` with body velocity `v_start` and
+    /// tip states `tips_start` (one per contact; prescribed ones ignored).
+    pub fn simulate(
+        &self,
+        t_start: f64,
+        t_end: f64,
+        v_start: f64,
+        tips_start: &[BodyState],
+    ) -> Result<Trajectory, IntegrationError> {
+        let period = self.system.period();
+        let scale_y = self
+            .system
+            .contacts
+            .iter()
+            .map(|c| c.tip.amplitude())
+            .fold(1e-12, f64::max);
+        let scale_v = self.velocity_scale();
+        let mut atol = [0.0; 2 + 2 * MAX_CONTACTS];
+        for (k, a) in atol.iter_mut().enumerate() {
+            *a = 1e-10 * if k % 2 == 0 { scale_y } else { scale_v };
+        }
+        let active = self.active();
+        let rtol = 1e-10;
+        let h_max = period / 200.0;
+        let mut t = t_start;
+        let mut x: State = [0.0; 2 + 2 * MAX_CONTACTS];
+        x[1] = v_start;
+        for (i, s) in tips_start.iter().enumerate().take(self.tips.len()) {
+            x[2 + 2 * i] = s.y;
+            x[3 + 2 * i] = s.v;
+        }
+        let mut states = self.initial_states(t, &mut x);
+        let mut h = period / 2000.0;
+        let mut segments = Vec::new();
+        let mut rejects = 0usize;
+        let mut stuck_switches = 0usize;
+        while t < t_end {
+            let limit = (t_end - t).min(self.next_discontinuity(t) - t).min(h_max);
+            let h_try = h.min(limit);
+            let f = |tt: f64, xx: &State| self.rates(&states, tt, xx).dx;
+            let step = dopri5_step(&f, t, &x, h_try);
+            let err = error_norm(&step, &x, &atol, rtol, &active);
+            if !err.is_finite() {
+                return Err(IntegrationError::NonFinite { time: t });
+            }
+            if err > 1.0 {
+                h = h_try * (0.9 * err.powf(-0.2)).max(0.2);
+                rejects += 1;
+                if rejects > 200 {
+                    return Err(IntegrationError::Stalled {
+                        time: t,
+                        events: rejects,
+                    });
+                }
+                continue;
+            }
+            rejects = 0;
+            let (h_done, x_new, switched) = self.locate_switch(&states, t, &x, h_try, step.x);
+            segments.push(self.segment(&states, t, &x, h_done, &x_new));
+            t += h_done;
+            x = x_new;
+            if switched {
+                states = self.resolve(&states, t, &mut x);
+                // Switches that do not advance time: a chattering contact.
+                stuck_switches = if h_done <= 1e-12 * period {
+                    stuck_switches + 1
+                } else {
+                    0
+                };
+                if stuck_switches > 100 {
+                    return Err(IntegrationError::Stalled {
+                        time: t,
+                        events: stuck_switches,
+                    });
+                }
+            }
+            h = (h_try * (0.9 * err.max(1e-10).powf(-0.2)).clamp(0.2, 5.0)).max(1e-9 * period);
+        }
+        Ok(Trajectory {
+            system: self.system.clone(),
+            segments,
+        })
+    }
+
+    /// If the accepted step crosses a switch, shorten it to the earliest
+    /// crossing (Illinois on the step length, re-stepping from `x`).
+    ///
+    /// Each contact's margin is located on its own: a contact that has just
+    /// switched starts at zero margin, and the minimum over contacts would
+    /// then sit at zero and hide the other contact's crossing.
+    fn locate_switch(
+        &self,
+        states: &[ContactState],
+        t: f64,
+        x: &State,
+        h: f64,
+        x_end: State,
+    ) -> (f64, State, bool) {
+        let g = |hh: f64| -> (_, State) {
+            let f = |tt: f64, xx: &State| self.rates(states, tt, xx).dx;
+            let xs = if hh == h {
+                x_end
+            } else {
+                dopri5_step(&f, t, x, hh).x
+            };
+            (self.margins(states, t + hh, &xs), xs)
+        };
+        let (g_end, _) = g(h);
+        let g_start = self.margins(states, t, x);
+        let crossing = (0..states.len())
+            .filter(|&i| g_end[i] <= 0.0)
+            .map(|i| {
+                let start = Bracket {
+                    a: 0.0,
+                    fa: g_start[i].max(f64::MIN_POSITIVE),
+                    b: h,
+                    fb: g_end[i],
+                };
+                // Keep the end just past the switch (g ≤ 0), so the new
+                // states start there.
+                illinois(|hh| g(hh).0[i], start, 1e-13 * h.max(f64::MIN_POSITIVE)).b
+            })
+            .fold(f64::INFINITY, f64::min);
+        if crossing.is_infinite() {
+            return (h, x_end, false);
+        }
+        let (_, xb) = g(crossing);
+        (crossing, xb, true)
+    }
+
+    fn segment(&self, states: &[ContactState], t: f64, x0: &State, h: f64, x1: &State) -> Segment {
+        let r0 = self.rates(states, t, x0);
+        let r1 = self.rates(states, t + h, x1);
+        let body = [(x0, &r0), (x1, &r1)].map(|(x, r)| BodyState {
+            y: x[0],
+            v: x[1],
+            a: r.dx[1],
+        });
+        let contacts = (0..self.tips.len())
+            .map(|i| {
+                let ends = [(t, x0, &r0), (t + h, x1, &r1)];
+                ContactEnds {
+                    tip: ends.map(|(tt, x, r)| match &self.tips[i] {
+                        ContactTip::Modal(_) => BodyState {
+                            y: x[2 + 2 * i],
+                            v: x[3 + 2 * i],
+                            a: r.dx[3 + 2 * i],
+                        },
+                        ContactTip::Prescribed => self.waveform_state(i, tt),
+                    }),
+                    velocity: ends.map(|(_, _, r)| r.contact[i]),
+                    friction: ends.map(|(_, _, r)| r.friction[i]),
+                }
+            })
+            .collect();
+        Segment {
+            t0: t,
+            t1: t + h,
+            y0: x0[0],
+            v0: x0[1],
+            motion: Motion::Integrated(Box::new(IntegratedStep { body, contacts })),
+            states: states.to_vec(),
+        }
+    }
+}
+
+/// Scaled RMS error norm over the integrated components `active`; a step
+/// is acceptable when the norm is ≤ 1.
+fn error_norm(
+    step: &Step<{ 2 + 2 * MAX_CONTACTS }>,
+    x: &State,
+    atol: &State,
+    rtol: f64,
+    active: &[usize],
+) -> f64 {
+    let sum: f64 = active
+        .iter()
+        .map(|&i| {
+            let scale = atol[i] + rtol * x[i].abs().max(step.x[i].abs());
+            (step.error[i] / scale).powi(2)
+        })
+        .sum();
+    (sum / active.len() as f64).sqrt()
+}
