@@ -196,6 +196,35 @@ fn resume_keeps_finished_rows_and_computes_only_the_missing_points() {
     std::fs::write(&copy, text.replace("mu_k = 0.4", "mu_k = 0.41")).unwrap();
     let err = run_sweep(&edited, |_, _| {}).unwrap_err().to_string();
     assert!(err.contains("different sweep"), "{err}");
+    // So is an edited URDF model (the scene unchanged): copy the model next
+    // to the scene, sweep, change one inertia, sweep again.
+    let models = dir.path().join("models");
+    std::fs::create_dir_all(&models).unwrap();
+    let urdf = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/tripod_stepper.urdf"),
+    )
+    .unwrap();
+    std::fs::write(models.join("tripod_stepper.urdf"), &urdf).unwrap();
+    let local = dir.path().join("tripod_local.toml");
+    std::fs::write(
+        &local,
+        std::fs::read_to_string(scene_path("tripod.toml"))
+            .unwrap()
+            .replace("../models/", "models/"),
+    )
+    .unwrap();
+    let mut model_edit = edited.clone();
+    model_edit.scene = local;
+    model_edit.out = dir.path().join("model_edit");
+    run_sweep(&model_edit, |_, _| {}).unwrap();
+    let changed = urdf.replacen("<mass value=\"", "<mass value=\"1", 1);
+    assert_ne!(changed, urdf);
+    std::fs::write(models.join("tripod_stepper.urdf"), changed).unwrap();
+    let err = run_sweep(&model_edit, |_, _| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("different sweep") && err.contains("files it reads"),
+        "{err}"
+    );
     // A different sweep in the same directory is refused.
     let other = options(
         "tripod.toml",

@@ -3,7 +3,7 @@
 //! finishes.
 //!
 //! Output directory: `sweep.json` (the manifest: scene, overrides, axes,
-//! engine, shard) and `sweep.csv` with the columns `point` (grid index),
+//! engine, shard, and a SHA-256 of every file the scene reads) and `sweep.csv` with the columns `point` (grid index),
 //! one per varied key, then `rom_<key>`, `3d_<key>` and `rel_<key>`
 //! ((3-D − ROM)/|ROM|) for the nine summary keys, `3d_steady` (1 if the 3-D
 //! run ended in a steady cycle, 0 if its figures describe a transient), and
@@ -19,6 +19,7 @@ use crate::record::{CoreSummary, Summary};
 use crate::scene::{load_scene, Scene};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -89,6 +90,11 @@ pub struct SweepManifest {
     pub points: usize,
     /// `[I, N]` for a shard, `None` for the whole grid.
     pub shard: Option<[usize; 2]>,
+    /// SHA-256 (hex) of each file the scene reads besides itself, by path:
+    /// the URDF model, its meshes, `voltage.file`, `voltage.frf` (an edited
+    /// model is a different sweep too). "missing" for a file not there.
+    #[serde(default)]
+    pub inputs: BTreeMap<String, String>,
 }
 
 impl SweepManifest {
@@ -263,6 +269,7 @@ pub fn run_sweep(
         engine: opts.engine,
         points: grid.len(),
         shard: (opts.shard != Shard::ALL).then_some([opts.shard.index, opts.shard.count]),
+        inputs: input_fingerprints(&base, &opts.scene),
     };
     std::fs::create_dir_all(&opts.out).map_err(io_error(&opts.out))?;
     check_manifest(&opts.out.join("sweep.json"), &manifest)?;
@@ -345,6 +352,40 @@ pub(crate) fn write_plots(
     super::plot::plot_sweep(&table, &title, dir)
 }
 
+/// The files `scene` (read from `path`) depends on besides itself, and a
+/// SHA-256 of each.
+fn input_fingerprints(scene: &Scene, path: &Path) -> BTreeMap<String, String> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut files: Vec<PathBuf> = Vec::new();
+    if let Some(e) = &scene.engine {
+        let model = dir.join(&e.model);
+        if let Ok(d) = crate::model::load_urdf(&model) {
+            for link in &d.links {
+                for g in link.collisions.iter().chain(&link.visuals) {
+                    if let crate::model::Shape::Mesh(mesh, _) = &g.shape {
+                        files.push(mesh.clone());
+                    }
+                }
+            }
+        }
+        files.push(model);
+    }
+    let v = &scene.voltage;
+    files.extend(v.file.iter().chain(&v.frf).map(|f| dir.join(f)));
+    files
+        .into_iter()
+        .map(|f| {
+            let digest = std::fs::read(&f).map_or("missing".to_string(), |bytes| {
+                Sha256::digest(&bytes)
+                    .iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect()
+            });
+            (f.display().to_string(), digest)
+        })
+        .collect()
+}
+
 /// A manifest already in the directory must be this sweep's.
 fn check_manifest(path: &Path, manifest: &SweepManifest) -> Result<(), StudyError> {
     if let Ok(text) = std::fs::read_to_string(path) {
@@ -355,7 +396,7 @@ fn check_manifest(path: &Path, manifest: &SweepManifest) -> Result<(), StudyErro
         if &old != manifest {
             return Err(StudyError::Output {
                 path: path.display().to_string(),
-                message: "this directory holds a different sweep (scene file or its contents, overrides, axes, engine or shard differ); use another --out or remove it".into(),
+                message: "this directory holds a different sweep (scene file or its contents, the files it reads, overrides, axes, engine or shard differ); use another --out or remove it".into(),
             });
         }
     }
