@@ -1,11 +1,12 @@
-//! Event-driven vs fixed-step integration of the reduced-order models.
+//! Event-driven vs fixed-step integration of the reduced-order models, and
+//! the cost of their tip dynamics.
 //!
-//! Both run the same 5 drive cycles from rest in the same process; the ratio
+//! Both integrators run the same 5 drive cycles from rest in the same process; the ratio
 //! of their times is the speed-up (the fixed-step one at dt = 1e-7 s, the
 //! step at which it agrees with the exact solution to 0.1 % in v̄).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use piezostep::job::{stage_params, stepper_params};
+use piezostep::job::{scene_device, stage_params, stepper_params};
 use piezostep::rom::reference::fixed_step;
 use piezostep::rom::stage::stage_system;
 use piezostep::rom::stepper::stepper_system;
@@ -54,5 +55,44 @@ fn integrators(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, integrators);
+/// The cost of tip dynamics in the reduced-order models: the shipped
+/// voltage scenes' devices (modal tips, adaptive RK stopping at every DAC
+/// sample) against the same plants with prescribed tips (event-driven),
+/// 5 cycles from rest each, same process.
+fn tip_dynamics(c: &mut Criterion) {
+    for (voltage, prescribed) in [
+        ("tripod_voltage.toml", "tripod.toml"),
+        ("stage_voltage.toml", "stage.toml"),
+    ] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenes")
+            .join(voltage);
+        let scene = load_scene(&path, &[]).expect("shipped scene");
+        let (device, _) = scene_device(&scene, &path).expect("device builds");
+        let sys = device.system().clone();
+        let end = CYCLES as f64 * sys.period();
+        let mut group = c.benchmark_group(format!(
+            "rom_tips_{}_cycles/{}",
+            CYCLES,
+            prescribed.trim_end_matches(".toml")
+        ));
+        group.sample_size(10);
+        group.bench_function(BenchmarkId::new("prescribed", ""), |b| {
+            b.iter(|| {
+                black_box(
+                    simulate(black_box(&sys), 0.0, end, 0.0)
+                        .unwrap()
+                        .segments
+                        .len(),
+                )
+            })
+        });
+        group.bench_function(BenchmarkId::new("voltage", ""), |b| {
+            b.iter(|| black_box(device.simulate(0.0, end, 0.0, None).unwrap().segments.len()))
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, integrators, tip_dynamics);
 criterion_main!(benches);
