@@ -63,3 +63,45 @@ fn scan_without_a_scan_section_is_an_input_error() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("scan.y_trans"));
 }
+
+#[test]
+fn voltage_driven_legs_carry_their_state_through_cycles_and_reversals() {
+    // The scan simulates cycle by cycle, each cycle starting from the tip
+    // state the last one ended in. Chained, two cycles must equal one
+    // two-cycle run to the integrator's tolerance (1e-10 relative per step;
+    // 1e-8 of the peak tip speed asserted).
+    let path = scene_path("tripod_voltage.toml");
+    let sc = scene("tripod_voltage.toml", &[]);
+    let (device, _) = piezostep::job::scene_device(&sc, &path).unwrap();
+    let period = device.period();
+    let whole = device.simulate(0.0, 2.0 * period, 0.0, None).unwrap();
+    let first = device.simulate(0.0, period, 0.0, None).unwrap();
+    let v1 = first.state(period).v;
+    let second = device
+        .simulate(period, 2.0 * period, v1, Some(&first))
+        .unwrap();
+    let scale = device.system().contacts[0].tip.peak_velocity();
+    for k in 0..=100 {
+        let t = period * (1.0 + k as f64 / 100.0);
+        let (a, b) = (whole.state(t).v, second.state(t).v);
+        assert!((a - b).abs() < 1e-8 * scale, "t {t}: {a} vs {b}");
+    }
+    // Starting the second cycle from rest tips instead differs visibly: the
+    // chaining is what carries the state.
+    let cold = device.simulate(period, 2.0 * period, v1, None).unwrap();
+    let gap = (cold.state(2.0 * period).v - whole.state(2.0 * period).v).abs();
+    assert!(gap > 1e-4 * scale, "cold restart {gap}");
+
+    // The scan with voltage-driven legs reverses exactly at ±y_trans.
+    let sets = ["scan.y_trans=1e-3", "scan.legs=3"];
+    let sc = scene("tripod_voltage.toml", &sets);
+    let scan = run_scan(&sc, &path).unwrap();
+    assert_eq!(scan.legs.len(), 3);
+    for leg in &scan.legs[1..] {
+        assert!(
+            (leg.start_position + leg.direction * 1e-3).abs() < 1e-12,
+            "{leg:?}"
+        );
+        assert!(leg.overscan > 0.0, "{leg:?}");
+    }
+}

@@ -76,6 +76,9 @@ pub fn scan(
         legs: Vec::new(),
         samples: Vec::new(),
     };
+    // Voltage-driven tips carry their state across cycles and reversals:
+    // each cycle starts from where the last one left the tips.
+    let mut last: Option<crate::rom::Trajectory> = None;
     for leg in 0..legs {
         let k = leg % 2; // 0: forward toward +y_trans, 1: backward
         let direction = if k == 0 { 1.0 } else { -1.0 };
@@ -84,7 +87,7 @@ pub fn scan(
         let (mut peak, mut distances) = (0.0f64, Vec::new());
         let mut turned = false;
         for _ in 0..max_cycles {
-            let tr = devices[k].simulate(t, t + period, v, None)?;
+            let tr = devices[k].simulate(t, t + period, v, last.as_ref())?;
             let y0 = y - tr.state(t).y;
             let at = |s: f64| y0 + tr.state(s).y;
             // Distance of this cycle from the leg's steady cycle.
@@ -116,6 +119,7 @@ pub fn scan(
             y = at(end);
             v = tr.state(end).v;
             t = end;
+            last = Some(tr);
             if crossing.is_some() {
                 turned = true;
                 break;

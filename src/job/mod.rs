@@ -406,8 +406,9 @@ pub fn sensitivity(
     Ok(out)
 }
 
-/// The position scan of a scene's `[scan]` section (prescribed tips): the
-/// scene's drive and its reverse, their steady cycles, and the scan.
+/// The position scan of a scene's `[scan]` section: the scene's drive and
+/// its reverse (voltage-driven tips: with the inputs for each), their
+/// steady cycles, and the scan.
 pub fn run_scan(scene: &Scene, path: &Path) -> Result<analysis::scanning::Scan, JobError> {
     let spec = scene.scan.as_ref().ok_or_else(|| {
         JobError::Engine(format!(
@@ -415,20 +416,11 @@ pub fn run_scan(scene: &Scene, path: &Path) -> Result<analysis::scanning::Scan, 
             path.display()
         ))
     })?;
-    if rom_tip_modes(scene).contains(&TipMode::Voltage) {
-        let key = match scene.device {
-            DeviceKind::Tripod => "tripod.tip",
-            DeviceKind::Stage => "stage.tip (and engine.tips)",
-        };
-        return Err(JobError::Engine(format!(
-            "{}: scanning with voltage-driven tips is not available; set {key} = \"kinematic\"",
-            path.display()
-        )));
-    }
     let mut reverse = scene.clone();
     reverse.drive.direction = -scene.drive.direction;
-    let forward = build_device(scene, path, None)?;
-    let backward = build_device(&reverse, path, None)?;
+    // Voltage-driven tips play the feedforward of each direction's drive.
+    let (forward, _) = scene_device(scene, path)?;
+    let (backward, _) = scene_device(&reverse, path)?;
     let (s_fwd, _) = steady_metrics(&forward, scene)?;
     let (s_bwd, _) = steady_metrics(&backward, &reverse)?;
     analysis::scanning::scan(
