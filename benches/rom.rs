@@ -5,7 +5,8 @@
 //! of their times is the speed-up (the fixed-step one at dt = 1e-7 s, the
 //! step at which it agrees with the exact solution to 0.1 % in v̄).
 
-use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use criterion::measurement::WallTime;
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, BenchmarkId, Criterion};
 use piezostep::job::{scene_device, stage_params, stepper_params};
 use piezostep::rom::reference::fixed_step;
 use piezostep::rom::stage::stage_system;
@@ -28,6 +29,21 @@ fn system(name: &str) -> FrictionSystem {
     }
 }
 
+/// The exact event-driven integration of `sys` from rest to `end`.
+fn bench_event_driven(
+    group: &mut BenchmarkGroup<'_, WallTime>,
+    name: &str,
+    sys: &FrictionSystem,
+    end: f64,
+) {
+    group.bench_function(BenchmarkId::new(name, ""), |b| {
+        b.iter(|| {
+            let tr = simulate(black_box(sys), 0.0, end, 0.0).unwrap();
+            black_box(tr.segments.len())
+        })
+    });
+}
+
 fn integrators(c: &mut Criterion) {
     for name in ["tripod.toml", "stage.toml"] {
         let sys = system(name);
@@ -38,16 +54,7 @@ fn integrators(c: &mut Criterion) {
             name.trim_end_matches(".toml")
         ));
         group.sample_size(10);
-        group.bench_function(BenchmarkId::new("event_driven", ""), |b| {
-            b.iter(|| {
-                black_box(
-                    simulate(black_box(&sys), 0.0, end, 0.0)
-                        .unwrap()
-                        .segments
-                        .len(),
-                )
-            })
-        });
+        bench_event_driven(&mut group, "event_driven", &sys, end);
         group.bench_function(BenchmarkId::new("fixed_step_dt_1e-7", ""), |b| {
             b.iter(|| black_box(fixed_step(black_box(&sys), CYCLES, 1e-7).position[CYCLES]))
         });
@@ -77,16 +84,7 @@ fn tip_dynamics(c: &mut Criterion) {
             prescribed.trim_end_matches(".toml")
         ));
         group.sample_size(10);
-        group.bench_function(BenchmarkId::new("prescribed", ""), |b| {
-            b.iter(|| {
-                black_box(
-                    simulate(black_box(&sys), 0.0, end, 0.0)
-                        .unwrap()
-                        .segments
-                        .len(),
-                )
-            })
-        });
+        bench_event_driven(&mut group, "prescribed", &sys, end);
         group.bench_function(BenchmarkId::new("voltage", ""), |b| {
             b.iter(|| black_box(device.simulate(0.0, end, 0.0, None).unwrap().segments.len()))
         });

@@ -28,22 +28,13 @@ fn stacks_that_do_not_feel_friction_reproduce_model_b() {
         sets.extend(RIGID_INVERSE);
         let (_, _, v) = steady("stage_voltage.toml", &sets);
         let (_, _, k) = steady("stage.toml", &[phase]);
-        let dv = (v.mean_velocity - k.mean_velocity) / k.mean_velocity;
+        let (mv, mk) = (v.mean_velocity, k.mean_velocity);
+        assert!(common::close(mv, mk, 5e-4), "{phase}: v̄ {mv} vs {mk}");
+        let (pv, pk) = (v.p2p_velocity, k.p2p_velocity);
         assert!(
-            dv.abs() < 5e-4,
-            "{phase}: v̄ {} vs {}",
-            v.mean_velocity,
-            k.mean_velocity
+            !phase.ends_with('0') || common::close(pv, pk, 5e-4),
+            "{phase}: p2p {pv} vs {pk}"
         );
-        if phase.ends_with('0') {
-            let dp = (v.p2p_velocity - k.p2p_velocity) / k.p2p_velocity;
-            assert!(
-                dp.abs() < 5e-4,
-                "{phase}: p2p {} vs {}",
-                v.p2p_velocity,
-                k.p2p_velocity
-            );
-        }
     }
 }
 
@@ -157,13 +148,7 @@ fn the_sensitivity_study_runs_with_the_stack_inputs_held() {
             "{key}: {keys:?}"
         );
     }
-    let worst = |key: &str| {
-        r.sensitivity
-            .iter()
-            .filter(|e| e.key == key)
-            .map(|e| e.e_ss.abs())
-            .fold(0.0, f64::max)
-    };
+    let worst = |key: &str| common::worst_e_ss(&r, key);
     println!(
         "e_ss: ω₁ {:.2e}, ζ {:.2e}, M {:.2e}, μ_k {:.2e}",
         worst("stage.stack.omega[0]"),

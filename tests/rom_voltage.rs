@@ -139,13 +139,7 @@ fn shipped_sensitivity_study_runs_with_dac_inputs_and_omega_dominates() {
         let sc = scene("studies/sensitivity.toml", &[&set]);
         let r = run_rom(&sc, &scene_path("studies/sensitivity.toml"), |_| {}).unwrap();
         assert_eq!(r.sensitivity.len(), 8, "{input}");
-        let worst = |key: &str| {
-            r.sensitivity
-                .iter()
-                .filter(|e| e.key == key)
-                .map(|e| e.e_ss.abs())
-                .fold(0.0, f64::max)
-        };
+        let worst = |key: &str| common::worst_e_ss(&r, key);
         assert!(r.sensitivity.iter().all(|e| e.e_ss.is_finite()));
         assert!(
             worst("tripod.leg.omega") > 10.0 * worst("tripod.leg.zeta"),

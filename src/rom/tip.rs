@@ -5,18 +5,13 @@
 //! While the tripod's body sticks to its legs, `ẏ_b = −ẏ_p` and
 //! `F = −M_t ÿ_p − F_ext`, so the tip equation becomes `(1 + K₁ + K₂M_t/3)
 //! ÿ_p = −2ζ₁ω₁ẏ_p − ω₁²y_p − K₂F_ext/3 + K₃V`: the leg carries the body's
-//! inertia. The factor in front must be positive ([`stick_mass_factor`]).
+//! inertia. The factor in front must be positive (scene validation checks
+//! it); it is the determinant of the stick system in [`super::dynamic`].
 
 use super::stepper::StepperParams;
 use super::trajectory::Trajectory;
 use crate::piezo::{SampledSignal, TipModel};
 use crate::waveform::Waveform;
-
-/// `1 + K₁ + K₂ M_t/3`: the leg tip's effective inertia factor while the
-/// body sticks to it. Must be positive for the stick phase to be well posed.
-pub fn stick_mass_factor(tip: &TipModel, total_mass: f64) -> f64 {
-    1.0 + tip.accel_gain + tip.force_gain * total_mass / 3.0
-}
 
 /// Which feedforward voltage drives the legs (MODEL §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -71,3 +71,13 @@ pub const SUMMARY_KEYS: [&str; 9] = [
     "settling_cycles_estimate",
     "stick_fraction",
 ];
+
+/// Largest |e_ss| (percent) over the ± changes of `key` in a ROM report.
+pub fn worst_e_ss(report: &piezostep::job::RomReport, key: &str) -> f64 {
+    report
+        .sensitivity
+        .iter()
+        .filter(|e| e.key == key)
+        .map(|e| e.e_ss.abs())
+        .fold(0.0, f64::max)
+}
