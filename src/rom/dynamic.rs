@@ -34,7 +34,7 @@ use super::tip::VoltageInput;
 use super::trajectory::{BodyState, ContactEnds, IntegratedStep, Motion, Segment, Trajectory};
 use crate::piezo::{SampledSignal, TipModel};
 use crate::poly::{illinois, Bracket};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{SMatrix, SVector};
 
 /// Where an actuator stands, which fixes the velocity its contact drags
 /// the body toward.
@@ -263,9 +263,10 @@ impl ModalSystem {
         friction: &mut [f64; MAX_CONTACTS],
     ) -> f64 {
         let sys = &self.system;
-        let k = stuck.len() + 1;
-        let mut a = DMatrix::<f64>::zeros(k, k);
-        let mut b = DVector::<f64>::zeros(k);
+        // Fixed size on the stack (this runs at every RK stage while
+        // sticking); rows of contacts not sticking are identity rows.
+        let mut a = SMatrix::<f64, { MAX_CONTACTS + 1 }, { MAX_CONTACTS + 1 }>::identity();
+        let mut b = SVector::<f64, { MAX_CONTACTS + 1 }>::zeros();
         a[(0, 0)] = sys.mass;
         b[0] = sys.external_force + friction.iter().sum::<f64>();
         for (r, &j) in stuck.iter().enumerate() {
@@ -273,6 +274,7 @@ impl ModalSystem {
             match &self.tips[j] {
                 ContactTip::Prescribed => {
                     a[(r + 1, 0)] = 1.0;
+                    a[(r + 1, r + 1)] = 0.0;
                     b[r + 1] = sys.contacts[j].tip.acceleration(t);
                 }
                 ContactTip::Modal(m) => {
@@ -284,7 +286,7 @@ impl ModalSystem {
                 }
             }
         }
-        if let Some(sol) = a.clone().lu().solve(&b) {
+        if let Some(sol) = a.lu().solve(&b) {
             if sol.iter().all(|v| v.is_finite()) {
                 for (r, &j) in stuck.iter().enumerate() {
                     friction[j] = sol[r + 1];
