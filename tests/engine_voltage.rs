@@ -128,6 +128,31 @@ fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
 }
 
 #[test]
+fn model_b_follows_the_stage_tips_per_stack() {
+    // One voltage-driven stack, one kinematic (`engine.tips`): model B takes
+    // the same mix, so the comparison needs no note and v̄ agrees within the
+    // dual-mode 2 % (measured −0.81 %).
+    let r = run(
+        "stage_voltage.toml",
+        &["engine.tips=[\"voltage\", \"kinematic\"]"],
+    );
+    let s = &r.summary;
+    assert!(s.rom_note.is_none(), "{:?}", s.rom_note);
+    let e = s.relative_error["mean_velocity"];
+    assert!(e.abs() < 0.02, "3-D vs model B {e:+.4}");
+    let rom = r.rom.as_ref().unwrap();
+    let modal = match &rom.device {
+        piezostep::rom::Device::Voltage(m) => m
+            .tips()
+            .iter()
+            .map(|t| matches!(t, piezostep::rom::dynamic::ContactTip::Modal(_)))
+            .collect::<Vec<_>>(),
+        _ => panic!("model B should have tip dynamics"),
+    };
+    assert_eq!(modal, [true, false]);
+}
+
+#[test]
 fn modes_and_per_actuator_tips_reject_what_they_cannot_do() {
     let out = common::piezostep(&[
         "modes",
