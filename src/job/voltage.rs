@@ -43,14 +43,6 @@ pub fn stack_model(scene: &Scene, i: usize) -> TipModel {
     }
 }
 
-/// Whether the device's tips are voltage-driven (`tripod.tip`/`stage.tip`).
-pub fn voltage_driven(scene: &Scene) -> bool {
-    match scene.device {
-        DeviceKind::Tripod => scene.tripod.tip == TipMode::Voltage,
-        DeviceKind::Stage => scene.stage.tip == TipMode::Voltage,
-    }
-}
-
 /// The scene's input method.
 pub fn input_name(scene: &Scene) -> InputName {
     match scene.device {
