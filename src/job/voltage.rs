@@ -14,7 +14,7 @@ use crate::rom::stage::stage_system;
 use crate::rom::stepper::stepper_system;
 use crate::rom::tip::{ContinuousInput, InputKind, VoltageInput};
 use crate::rom::Device;
-use crate::scene::{DeviceKind, InputName, Scene, TipMode};
+use crate::scene::{DeviceKind, InputName, Scene};
 use crate::waveform::Waveform;
 use std::path::Path;
 
