@@ -220,11 +220,17 @@ impl ModalSystem {
                 friction[i] = sys.contacts[i].kinetic_force(*sign);
             }
         }
-        let stuck: Vec<usize> = (0..n).filter(|&i| states[i].is_stick()).collect();
-        let body_accel = if stuck.is_empty() {
+        // On the stack: this runs at every Runge–Kutta stage.
+        let mut stuck = [0usize; MAX_CONTACTS];
+        let mut count = 0;
+        for i in (0..n).filter(|&i| states[i].is_stick()) {
+            stuck[count] = i;
+            count += 1;
+        }
+        let body_accel = if count == 0 {
             (sys.external_force + friction.iter().sum::<f64>()) / sys.mass
         } else {
-            self.solve_stick(&stuck, t, x, &mut friction)
+            self.solve_stick(&stuck[..count], t, x, &mut friction)
         };
         let mut dx = [0.0; 2 + 2 * MAX_CONTACTS];
         dx[0] = x[1];
@@ -328,6 +334,7 @@ impl ModalSystem {
     /// already carries the body).
     fn resolve(&self, old: &[ContactState], t: f64, x: &mut State) -> Vec<ContactState> {
         let g = self.margins(old, t, x);
+        let friction = self.rates(old, t, x).friction;
         let mut states = old.to_vec();
         for i in 0..states.len() {
             if g[i] > 0.0 {
@@ -338,10 +345,7 @@ impl ModalSystem {
                     self.snap_to_stick(&states, i, t, x);
                     ContactState::Stick
                 }
-                ContactState::Stick => {
-                    let f = self.rates(old, t, x).friction[i];
-                    ContactState::Slip(-f.signum())
-                }
+                ContactState::Stick => ContactState::Slip(-friction[i].signum()),
             };
         }
         self.release_overloaded(&mut states, t, x);
