@@ -22,6 +22,8 @@
 pub mod analysis;
 pub mod cli;
 pub mod engine;
+pub mod experiment;
+pub mod instrument;
 pub mod job;
 pub mod model;
 pub mod piezo;

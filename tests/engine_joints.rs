@@ -34,6 +34,7 @@ fn pendulum(joint: &str, limits: &str) -> EngineSetup {
         payload: None,
         preload: None,
         settle_time: 0.0,
+        release: false,
         duration: 3.0,
         solver: SolverSettings {
             dt: 1e-4,

@@ -20,6 +20,8 @@ pub enum MethodArg {
     InverseFriction,
     /// Optimal inverse with coupling (FFT, MODEL §4 weights, pre/post-actuation).
     Optimal,
+    /// The optimal inverse prepared as in the lab (MODEL §7B, `voltage.lab`).
+    Lab,
 }
 
 /// `feedforward` options.
@@ -66,6 +68,7 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
         MethodArg::Inverse => InputName::Inverse,
         MethodArg::InverseFriction => InputName::InverseFriction,
         MethodArg::Optimal => InputName::Optimal,
+        MethodArg::Lab => InputName::Lab,
     };
     let (signals, summary) = feedforward_job(&scene, &args.scene, name)?;
     let csv = args.out.clone().unwrap_or_else(|| {

@@ -2,6 +2,7 @@
 //! and output formatting. It holds no physics: every number comes from
 //! [`crate::job`].
 
+mod calibrate;
 mod compare;
 mod feedforward;
 mod inspect;
@@ -11,6 +12,7 @@ mod rom;
 mod run;
 mod scan;
 mod sweep;
+mod validate;
 mod view;
 
 use crate::record::rerun_log::{Destination, RecordError};
@@ -152,6 +154,13 @@ pub enum Command {
     /// Run the 3-D engine in dual mode (the scene's phase) and in single
     /// mode (φ = 0) and report the ratio of the stage-velocity oscillations.
     Modes(SceneArgs),
+    /// Fit scene keys to an experiment's data (weighted least squares of the
+    /// model's measured outputs): values with intervals, residuals in σ,
+    /// correlations, identifiability; a calibrated scene and a report.
+    Calibrate(calibrate::CalibrateArgs),
+    /// Run every shipped experiment (experiments/*.toml) against the model
+    /// variants, through the instrument chains: one report with residuals in σ.
+    Validate(validate::ValidateArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -252,6 +261,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Scan(args) => scan::run(&args),
         Command::Feedforward(args) => feedforward::run(&args),
         Command::Modes(args) => modes::run(&args),
+        Command::Calibrate(args) => calibrate::run(&args),
+        Command::Validate(args) => validate::run(&args),
     }
 }
 
@@ -268,6 +279,21 @@ fn progress_bar(args: &SceneArgs, len: u64) -> indicatif::ProgressBar {
         .expect("valid template")
         .progress_chars("=> "),
     );
+    bar
+}
+
+/// A spinner with a message and the elapsed time on stderr (hidden when
+/// `hidden` or without a terminal), for commands of unknown length.
+fn spinner(hidden: bool, message: &str) -> indicatif::ProgressBar {
+    if hidden {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}").expect("valid template"),
+    );
+    bar.set_message(message.to_string());
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
     bar
 }
 

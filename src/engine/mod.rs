@@ -81,6 +81,11 @@ pub struct EngineSetup {
     pub preload: Option<Vec<f64>>,
     /// Time to let the device settle on its contacts before driving, s.
     pub settle_time: f64,
+    /// Release instead of tilting in: the device settles with gravity
+    /// normal to the track throughout, and the full (tilted) gravity acts
+    /// from t = 0 on, as when a body held on an incline is let go (the
+    /// friction ramp). Otherwise the tilt is turned on while settling.
+    pub release: bool,
     /// Driven time after settling, s.
     pub duration: f64,
     /// Integration settings.

@@ -140,12 +140,15 @@ pub fn run_engine(
     // friction, once loaded, should have prevented.)
     let normal = Vector::new(0.0, 0.0, -g);
     let settle_gravity = |k: usize| -> Vector {
+        if setup.release {
+            return normal;
+        }
         let s = ((2.0 * k as f64 / settle_steps.max(1) as f64) - 1.0).clamp(0.0, 1.0);
         let s = s * s * (3.0 - 2.0 * s);
         (normal * (1.0 - s) + gravity * s).normalize() * g
     };
     let mut drives = TipDrives::new(setup);
-    let level = setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0;
+    let level = setup.release || (setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0);
     let at_rest = vec![0.0; setup.actuators.len()];
     for k in 0..settle_steps {
         let mut tips = tip_contacts(setup, &world, &tracker, &last, &at_rest, &drives);

@@ -50,7 +50,7 @@ pub fn engine_setup_with_tips(
                 dynamics: tips.dynamics(scene, i, signal as usize - 1),
                 joint: joint.clone(),
                 drive: if signal == 2 {
-                    drive.with_phase(scene.drive.phase)
+                    drive.with_phase(super::actual_plant(scene).drive.phase)
                 } else {
                     drive
                 },
@@ -79,6 +79,7 @@ pub fn engine_setup_with_tips(
         payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
         preload: preload_forces(scene),
         settle_time: e.settle_time,
+        release: false,
         duration: e.cycles as f64 / scene.drive.frequency,
         solver: SolverSettings {
             dt: e.dt,
@@ -133,8 +134,7 @@ impl TipPlan {
         let plan = voltage::plan_inputs(scene, path, voltage::input_name(scene))?;
         let period = 1.0 / scene.drive.frequency;
         let per_step = (period / e.dt).round().max(1.0) as usize;
-        let played: Vec<SampledSignal> = plan
-            .inputs
+        let played: Vec<SampledSignal> = super::actual_inputs(scene, &plan.inputs)
             .iter()
             .map(|input| match input {
                 VoltageInput::Sampled(s) => s.clone(),
@@ -175,6 +175,7 @@ impl TipPlan {
             return None;
         }
         let (volts, cross) = self.signals[signal].clone();
+        let scene = &super::actual_plant(scene);
         let model = match scene.device {
             DeviceKind::Tripod => voltage::leg_model(scene),
             DeviceKind::Stage => voltage::stack_model(scene, signal),
@@ -270,6 +271,9 @@ pub struct EngineSummary {
     pub rom_note: Option<String>,
     /// Wall-clock time of the engine run, s.
     pub wall_time: f64,
+    /// The last (steady) cycle through the scene's instrument chain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured: Option<crate::instrument::Measured>,
 }
 
 /// Where the ROM compared with a run differs from it by construction: the
@@ -304,6 +308,8 @@ pub struct EngineReport {
     pub settling: ObservedSettling,
     /// The summary.
     pub summary: EngineSummary,
+    /// The last cycle seen through the scene's instrument chain.
+    pub measured: Option<super::measure::MeasuredRun>,
 }
 
 /// Run the 3-D engine on a scene and compare with its reduced-order model.
@@ -356,7 +362,11 @@ pub fn run_3d(
     let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
         relative_errors(&core, rom_core, drive.peak_velocity(), drive.amplitude())
     });
+    let per = series.steps_per_cycle();
+    let last = (y.len() - 1) / per * per - per;
+    let measured = super::measure::measure_samples(scene, &y, run.dt, last, per);
     let summary = EngineSummary {
+        measured: measured.as_ref().map(|m| m.summary.clone()),
         contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
         effects: effects(&run, series.steps_per_cycle()),
         core,
@@ -380,7 +390,72 @@ pub fn run_3d(
         metrics,
         settling,
         summary,
+        measured,
     })
+}
+
+/// The 3-D run alone (no reduced-order job beside it): the last cycle's
+/// figures and what the scene's instrument makes of it. Calibration and
+/// validation repeat this.
+pub fn run_3d_only(
+    scene: &Scene,
+    path: &Path,
+    progress: impl FnMut(f64),
+) -> Result<(CycleMetrics, Option<super::measure::MeasuredRun>), JobError> {
+    let setup = engine_setup(scene, path)?;
+    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
+    let run = run_engine(&setup, log_every, progress)?;
+    let y: Vec<f64> = run.records.iter().map(|r| r.position[1]).collect();
+    let v: Vec<f64> = run.records.iter().map(|r| r.velocity[1]).collect();
+    let series = Series {
+        dt: run.dt,
+        period: 1.0 / scene.drive.frequency,
+        y: &y,
+        v: &v,
+        stick: &run.stick_mask,
+        contacts: run.contact_names.len(),
+    };
+    let per = series.steps_per_cycle();
+    let last = (y.len() - 1) / per * per - per;
+    let measured = super::measure::measure_samples(scene, &y, run.dt, last, per);
+    Ok((series.last_cycle(), measured))
+}
+
+/// The release in 3-D (MODEL §7A's ramp): the device settles on its track
+/// held against the downhill pull, its tips still (zero stroke), and is let
+/// go at `release.time`; the returned function is the distance its centre of
+/// mass has travelled down the slope by time t (on the instrument's clock),
+/// linear between engine steps, m.
+pub fn release_3d(scene: &Scene, path: &Path) -> Result<Box<dyn Fn(f64) -> f64>, JobError> {
+    let spec = scene.release.clone().unwrap_or(crate::scene::ReleaseSpec {
+        time: 0.0,
+        start: 0.0,
+        duration: 0.5,
+    });
+    let mut setup = engine_setup(scene, path)?;
+    setup.release = true;
+    setup.duration = spec.duration;
+    let still = crate::waveform::Waveform::poly5(scene.drive.frequency, scene.drive.skew, 0.0)?;
+    for a in &mut setup.actuators {
+        a.drive = still;
+        a.dynamics = None;
+    }
+    let run = run_engine(&setup, usize::MAX, |_| {})?;
+    // Downhill is −y for a positive tilt.
+    let downhill = -scene.track.tilt.signum();
+    let y0 = run.records[0].position[1];
+    let d: Vec<f64> = run
+        .records
+        .iter()
+        .map(|r| downhill * (r.position[1] - y0))
+        .collect();
+    let dt = run.dt;
+    Ok(Box::new(move |t: f64| {
+        let x = ((t - spec.time) / dt).max(0.0);
+        let k = (x.floor() as usize).min(d.len() - 2);
+        let w = (x - k as f64).min(1.0);
+        d[k] * (1.0 - w) + d[k + 1] * w
+    }))
 }
 
 /// (3-D − ROM)/|ROM| per summary key, for keys where the ROM value is

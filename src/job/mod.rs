@@ -3,6 +3,8 @@
 //! `poincare`); [`engine`] holds the 3-D job (`piezostep run`).
 
 pub mod engine;
+pub mod lab;
+pub mod measure;
 pub mod modes;
 pub mod voltage;
 
@@ -90,6 +92,9 @@ pub fn build_device(
     path: &Path,
     inputs: Option<&[VoltageInput]>,
 ) -> Result<Device, JobError> {
+    let plant = &actual_plant(plant);
+    let played = inputs.map(|i| actual_inputs(plant, i));
+    let inputs = played.as_deref();
     let modes = rom_tip_modes(plant);
     match (plant.device, inputs) {
         (DeviceKind::Tripod, Some(inputs)) if modes[0] == TipMode::Voltage => {
@@ -105,6 +110,56 @@ pub fn build_device(
         (DeviceKind::Tripod, _) => Ok(Device::Prescribed(stepper_system(&stepper_params(plant)?))),
         (DeviceKind::Stage, _) => Ok(Device::Prescribed(stage_system(&stage_params(plant)?))),
     }
+}
+
+/// The plant as built: the scene with its `[imperfections]` applied to the
+/// actuators (natural frequency and voltage gain per actuator) and, for
+/// prescribed tips, the phase error added to the drive's phase. The
+/// feedforward is designed from the nominal scene, so it does not see them.
+pub fn actual_plant(scene: &Scene) -> Scene {
+    let m = &scene.imperfections;
+    if m.is_ideal() {
+        return scene.clone();
+    }
+    let mut plant = scene.clone();
+    plant.tripod.leg.omega *= m.omega_scale[0];
+    plant.tripod.leg.k3 *= m.gain[0];
+    for i in 0..2 {
+        plant.stage.stack.omega[i] *= m.omega_scale[i];
+    }
+    // One shared dc_gain in the schema: the mismatch enters through each
+    // stack's model (see voltage::stack_model).
+    if !rom_tip_modes(scene).contains(&TipMode::Voltage) {
+        plant.drive.phase = (scene.drive.phase + m.phase_error).rem_euclid(1.0);
+    }
+    plant
+}
+
+/// The voltages as the actuators receive them: actuator 2's input late by
+/// `imperfections.phase_error` periods, and clipped by the amplifier's
+/// output limits.
+pub(crate) fn actual_inputs(plant: &Scene, inputs: &[VoltageInput]) -> Vec<VoltageInput> {
+    let m = &plant.imperfections;
+    inputs
+        .iter()
+        .enumerate()
+        .map(|(i, input)| match input {
+            VoltageInput::Sampled(s) => {
+                let shift = if i == 1 { m.phase_error * s.period } else { 0.0 };
+                let mut values: Vec<f64> = (0..s.values.len())
+                    .map(|k| s.at(k as f64 * s.spacing() + shift))
+                    .collect();
+                if let Some([lo, hi]) = m.amplifier_limit {
+                    values.iter_mut().for_each(|v| *v = v.clamp(lo, hi));
+                }
+                VoltageInput::Sampled(SampledSignal {
+                    period: s.period,
+                    values,
+                })
+            }
+            VoltageInput::Continuous(_) => input.clone(),
+        })
+        .collect()
 }
 
 /// The tip mode of each contact of the reduced-order model: the tripod's
@@ -217,6 +272,8 @@ pub struct RomReport {
     pub sensitivity: Vec<SensitivityEntry>,
     /// Analytic references.
     pub bounds: Bounds,
+    /// The steady cycle seen through the scene's instrument chain.
+    pub measured: Option<measure::MeasuredRun>,
 }
 
 impl RomReport {
@@ -244,6 +301,19 @@ pub fn steady_metrics(
     )?;
     let metrics = analysis::cycle_metrics(&steady.trajectory, steady.cycle_start, steady.period);
     Ok((steady, metrics))
+}
+
+/// The steady cycle of a scene's reduced-order model and what its
+/// instrument makes of it (no maps, no sensitivity): the cheap evaluation
+/// calibration and validation repeat.
+pub fn steady_measured(
+    scene: &Scene,
+    path: &Path,
+) -> Result<(CycleMetrics, Option<measure::MeasuredRun>), JobError> {
+    let (device, _) = scene_device(scene, path)?;
+    let (steady, metrics) = steady_metrics(&device, scene)?;
+    let measured = measure::measure_rom(scene, &steady, metrics.mean_velocity);
+    Ok((metrics, measured))
 }
 
 /// The Poincaré maps of a scene around its steady state.
@@ -345,7 +415,9 @@ pub fn run_rom(
         metrics.mean_velocity,
         &mut progress,
     )?;
+    let measured = measure::measure_rom(scene, &steady, metrics.mean_velocity);
     Ok(RomReport {
+        measured,
         bounds: bounds(scene, &device),
         settling_estimate: analysis::settling_estimate(worst, a.settling_threshold),
         device,

@@ -26,6 +26,12 @@ pub struct ModeFigures {
     pub rom_mean_velocity: Option<f64>,
     /// Model B's p2p velocity, m/s.
     pub rom_p2p_velocity: Option<f64>,
+    /// The 3-D run through the scene's instrument chain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured: Option<crate::instrument::Measured>,
+    /// Model B through the instrument chain.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rom_measured: Option<crate::instrument::Measured>,
 }
 
 /// The `modes` summary.
@@ -41,6 +47,9 @@ pub struct ModesSummary {
     pub p2p_ratio: f64,
     /// Model B's ratio.
     pub rom_p2p_ratio: Option<f64>,
+    /// The measured (3-D through the instrument) p2p velocity, dual over single.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured_p2p_ratio: Option<f64>,
 }
 
 /// Both runs and the summary.
@@ -61,6 +70,12 @@ fn figures(r: &EngineReport, phase: f64) -> ModeFigures {
         steady: r.summary.steady,
         rom_mean_velocity: r.summary.rom.as_ref().map(|c| c.mean_velocity),
         rom_p2p_velocity: r.summary.rom.as_ref().map(|c| c.p2p_velocity),
+        measured: r.summary.measured.clone(),
+        rom_measured: r
+            .rom
+            .as_ref()
+            .and_then(|rom| rom.measured.as_ref())
+            .map(|m| m.summary.clone()),
     }
 }
 
@@ -88,7 +103,12 @@ pub fn run_modes(
         (Some(a), Some(b)) if b > 0.0 => Some(a / b),
         _ => None,
     };
+    let measured_p2p_ratio = match (&d.measured, &s.measured) {
+        (Some(a), Some(b)) if b.p2p_velocity > 0.0 => Some(a.p2p_velocity / b.p2p_velocity),
+        _ => None,
+    };
     let summary = ModesSummary {
+        measured_p2p_ratio,
         scene: scene.display_name(path),
         p2p_ratio: d.p2p_velocity / s.p2p_velocity,
         rom_p2p_ratio,

@@ -39,7 +39,8 @@ pub fn stack_model(scene: &Scene, i: usize) -> TipModel {
         zeta: s.zeta,
         accel_gain: 0.0,
         force_gain: s.force_gain,
-        voltage_gain: s.dc_gain * omega * omega,
+        // The nominal scene has gain 1; the built plant its mismatch.
+        voltage_gain: s.dc_gain * omega * omega * scene.imperfections.gain[i],
     }
 }
 
@@ -54,6 +55,11 @@ pub fn input_name(scene: &Scene) -> InputName {
 /// The actuators (one per signal) as a linear plant, with the coupling the
 /// scene gives (parameters, or the measured table `voltage.frf`).
 pub fn actuator_plant(scene: &Scene, path: &Path) -> Result<ActuatorPlant, JobError> {
+    // The design model: the nominal actuators, whatever the plant's
+    // imperfections.
+    let mut nominal = scene.clone();
+    nominal.imperfections = Default::default();
+    let scene = &nominal;
     let v = &scene.voltage;
     Ok(match scene.device {
         DeviceKind::Tripod => ActuatorPlant {
@@ -150,6 +156,7 @@ pub fn method_of(name: InputName) -> Option<Method> {
         InputName::Inverse => Some(Method::Inverse),
         InputName::InverseFriction => Some(Method::InverseFriction),
         InputName::Optimal => Some(Method::Optimal),
+        InputName::Lab => Some(Method::Lab),
         InputName::File => None,
     }
 }
@@ -214,6 +221,7 @@ pub fn optimal_settings(scene: &Scene) -> OptimalSettings {
         periods: o.periods,
         post_periods: o.post_periods,
         from_data: scene.voltage.frf.is_some(),
+        lab: scene.voltage.lab.clone(),
     }
 }
 
@@ -228,7 +236,7 @@ fn continuous_plan(
         InputName::Dc => InputKind::Dc,
         InputName::Inverse => InputKind::Inverse,
         InputName::InverseFriction => InputKind::InverseFriction,
-        InputName::Optimal | InputName::File => {
+        InputName::Optimal | InputName::Lab | InputName::File => {
             return Err(JobError::Engine(
                 "voltage.dac_rate = 0 (continuous input) is available for dc, inverse and inverse+friction only; optimal and file inputs are sampled".into(),
             ))

@@ -36,6 +36,9 @@ pub enum Method {
     InverseFriction,
     /// Optimal inverse with coupling.
     Optimal,
+    /// The optimal inverse prepared as in the lab (MODEL §7B): see
+    /// [`LabPipeline`].
+    Lab,
 }
 
 /// Settings of the optimal inverse.
@@ -54,6 +57,58 @@ pub struct OptimalSettings {
     /// Design from the measured table (all four responses) rather than the
     /// modal model.
     pub from_data: bool,
+    /// The lab's preparation ([`Method::Lab`]).
+    pub lab: LabPipeline,
+}
+
+/// The chapter-4 preparation of the optimal inverse (MODEL §7B), step by
+/// step: the desired trajectory (offset to run from 0 to `y_max` if
+/// `offset`) placed in `pre + periods + post` periods of zero trajectory
+/// (switched on and off abruptly, as the lab did); the sequence sampled on
+/// `fft_points` points over the whole window, filtered by a zero-phase
+/// Butterworth; the optimal inverse per FFT bin with the DC bin's plant
+/// taken at `dc_from` Hz; periods `keep[0] … keep[1]` of the result kept
+/// and resampled by nearest neighbour to the DAC rate, played in a loop.
+/// The loop is `keep[1] − keep[0]` periods long and not exactly periodic in
+/// one drive period (the FFT grid is not a whole number of points per
+/// period).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LabPipeline {
+    /// Zero periods before the drive (lab: 60).
+    pub pre_periods: usize,
+    /// Desired periods (lab: 90).
+    pub periods: usize,
+    /// Zero periods after (lab: 60).
+    pub post_periods: usize,
+    /// FFT length over the whole window (lab: 2¹⁴).
+    pub fft_points: usize,
+    /// Order of the zero-phase pre-filter (lab: 2).
+    pub prefilter_order: usize,
+    /// Its cut-off, Hz (lab: 8 kHz).
+    pub prefilter_cutoff: f64,
+    /// Periods of the result kept and looped, [first, end) (lab: 90–120).
+    pub keep: [usize; 2],
+    /// Frequency whose plant response stands in for DC, Hz (lab: 500).
+    pub dc_from: f64,
+    /// Desired trajectory from 0 to y_max (lab) instead of ±y_max/2.
+    pub offset: bool,
+}
+
+impl Default for LabPipeline {
+    fn default() -> Self {
+        LabPipeline {
+            pre_periods: 60,
+            periods: 90,
+            post_periods: 60,
+            fft_points: 1 << 14,
+            prefilter_order: 2,
+            prefilter_cutoff: 8000.0,
+            keep: [90, 120],
+            dc_from: 500.0,
+            offset: true,
+        }
+    }
 }
 
 impl Default for OptimalSettings {
@@ -65,6 +120,7 @@ impl Default for OptimalSettings {
             periods: 11,
             post_periods: 20,
             from_data: false,
+            lab: LabPipeline::default(),
         }
     }
 }
@@ -118,6 +174,7 @@ pub fn feedforward(
                 })
         }),
         Method::Optimal => return optimal_inverse(plant, desired, samples, optimal),
+        Method::Lab => return lab_inverse(plant, desired, samples, optimal),
     };
     Feedforward {
         signals,
@@ -150,6 +207,7 @@ fn solve_spectra(
     y: &[Vec<Complex<f64>>],
     period: f64,
     s: &OptimalSettings,
+    dc_from: Option<f64>,
 ) -> Vec<Vec<Complex<f64>>> {
     let n = y[0].len();
     let m = plant.size();
@@ -160,8 +218,13 @@ fn solve_spectra(
         if q == 0.0 {
             continue;
         }
+        // The lab took the DC bin's plant from its 500 Hz value.
+        let w_plant = match (k, dc_from) {
+            (0, Some(f)) => 2.0 * PI * f,
+            _ => w.abs(),
+        };
         let g = plant
-            .response(w.abs(), s.from_data)
+            .response(w_plant, s.from_data)
             .map(|c| conj_if_negative(c, w) * MICRO);
         let gh = g.adjoint();
         let a = DMatrix::<Complex<f64>>::identity(m, m) * Complex::new(r, 0.0)
@@ -169,7 +232,8 @@ fn solve_spectra(
         let b = &gh * DVector::from_fn(m, |i, _| y[i][k]) * Complex::new(q, 0.0);
         let x = a.lu().solve(&b).unwrap_or_else(|| DVector::zeros(m));
         for i in 0..m {
-            u[i][k] = x[i];
+            // A real input's DC bin is real.
+            u[i][k] = if k == 0 { Complex::new(x[i].re, 0.0) } else { x[i] };
         }
     }
     u
@@ -214,7 +278,7 @@ fn optimal_inverse(
             fft(&y)
         })
         .collect();
-    let u = solve_spectra(plant, &windowed, total as f64 * period, s);
+    let u = solve_spectra(plant, &windowed, total as f64 * period, s, None);
     let centre = (s.pre_periods + s.periods / 2) * samples;
     let signals: Vec<SampledSignal> = u
         .into_iter()
@@ -242,6 +306,67 @@ fn optimal_inverse(
     }
 }
 
+/// The lab's optimal inverse ([`LabPipeline`]): one loop of
+/// `keep[1] − keep[0]` periods at `samples` DAC samples per period.
+fn lab_inverse(
+    plant: &ActuatorPlant,
+    desired: &[Waveform],
+    samples: usize,
+    s: &OptimalSettings,
+) -> Feedforward {
+    let lab = &s.lab;
+    let period = desired[0].period();
+    let total = (lab.pre_periods + lab.periods + lab.post_periods) as f64;
+    let n = lab.fft_points;
+    let h = total * period / n as f64;
+    let filter = crate::instrument::Butterworth::low_pass(
+        lab.prefilter_order,
+        lab.prefilter_cutoff.min(0.45 / h),
+        1.0 / h,
+    );
+    let windowed: Vec<Vec<Complex<f64>>> = desired
+        .iter()
+        .map(|w| {
+            let offset = if lab.offset { 0.5 * w.amplitude() } else { 0.0 };
+            let y: Vec<f64> = (0..n)
+                .map(|k| {
+                    let t = k as f64 * h;
+                    let p = t / period - lab.pre_periods as f64;
+                    if (0.0..lab.periods as f64).contains(&p) {
+                        (w.position(t) + offset) * MICRO
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            fft(&filter.zero_phase(&y))
+        })
+        .collect();
+    let u = solve_spectra(plant, &windowed, total * period, s, Some(lab.dc_from));
+    let kept = lab.keep[1] - lab.keep[0];
+    let dac = samples * kept;
+    let signals = u
+        .into_iter()
+        .map(|spec| {
+            let x = ifft_real(spec);
+            let values = (0..dac)
+                .map(|j| {
+                    let t = lab.keep[0] as f64 * period + j as f64 * period / samples as f64;
+                    x[((t / h).round() as usize).min(n - 1)]
+                })
+                .collect();
+            SampledSignal {
+                period: kept as f64 * period,
+                values,
+            }
+        })
+        .collect();
+    Feedforward {
+        signals,
+        window_error: None,
+    }
+}
+
 /// The exact periodic optimal input (one period's harmonics only).
 pub fn periodic_optimal(
     plant: &ActuatorPlant,
@@ -257,7 +382,7 @@ pub fn periodic_optimal(
             fft(&x.values)
         })
         .collect();
-    solve_spectra(plant, &y, period, s)
+    solve_spectra(plant, &y, period, s, None)
         .into_iter()
         .map(|spec| SampledSignal {
             period,

@@ -34,10 +34,21 @@ impl SampledSignal {
         self.period / self.values.len() as f64
     }
 
+    /// `t` folded into one period, `[0, T)`. (`floor`, not `rem_euclid`:
+    /// libm's `fmod` was 10 % of a voltage-driven ROM run.)
+    fn fold(&self, t: f64) -> f64 {
+        let x = t - (t / self.period).floor() * self.period;
+        if x >= self.period || x < 0.0 {
+            0.0
+        } else {
+            x
+        }
+    }
+
     /// Value at any time `t` (periodic, linear between samples).
     pub fn at(&self, t: f64) -> f64 {
         let n = self.values.len();
-        let x = t.rem_euclid(self.period) / self.spacing();
+        let x = self.fold(t) / self.spacing();
         let k = (x.floor() as usize).min(n - 1);
         let w = x - k as f64;
         self.values[k] * (1.0 - w) + self.values[(k + 1) % n] * w
@@ -48,7 +59,7 @@ impl SampledSignal {
     pub fn slope(&self, t: f64) -> f64 {
         let n = self.values.len();
         let h = self.spacing();
-        let k = ((t.rem_euclid(self.period) / h).floor() as usize).min(n - 1);
+        let k = ((self.fold(t) / h).floor() as usize).min(n - 1);
         (self.values[(k + 1) % n] - self.values[k]) / h
     }
 

@@ -92,6 +92,9 @@ pub struct Summary {
     pub bounds: Bounds,
     /// e_ss for each perturbed parameter, percent.
     pub sensitivity: Vec<SensitivityEntry>,
+    /// The steady cycle through the scene's instrument chain (`[instrument]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub measured: Option<crate::instrument::Measured>,
 }
 
 impl Summary {
@@ -134,6 +137,7 @@ impl Summary {
                 .collect(),
             bounds: report.bounds.clone(),
             sensitivity: report.sensitivity.clone(),
+            measured: report.measured.as_ref().map(|m| m.summary.clone()),
         }
     }
 }

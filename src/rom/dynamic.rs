@@ -292,7 +292,17 @@ impl ModalSystem {
                 }
             }
         }
-        if let Some(sol) = a.lu().solve(&b) {
+        if stuck.len() == 1 {
+            // One sticking contact (model A always): the 2×2 system in
+            // closed form — an LU per Runge–Kutta stage was 17 % of a run.
+            let det = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(1, 0)];
+            let accel = (b[0] * a[(1, 1)] - a[(0, 1)] * b[1]) / det;
+            let force = (a[(0, 0)] * b[1] - a[(1, 0)] * b[0]) / det;
+            if det != 0.0 && accel.is_finite() && force.is_finite() {
+                friction[stuck[0]] = force;
+                return accel;
+            }
+        } else if let Some(sol) = a.lu().solve(&b) {
             if sol.iter().all(|v| v.is_finite()) {
                 for (r, &j) in stuck.iter().enumerate() {
                     friction[j] = sol[r + 1];

@@ -11,6 +11,7 @@
 pub mod dynamic;
 pub mod events;
 pub mod reference;
+pub mod release;
 pub mod stage;
 pub mod stepper;
 pub mod system;
@@ -50,6 +51,26 @@ impl Device {
     /// Drive period, s.
     pub fn period(&self) -> f64 {
         self.system().period()
+    }
+
+    /// Drive periods after which the whole device repeats: 1, or the
+    /// length of a looped input that spans several periods (the lab's
+    /// 30-period loop, MODEL §7B).
+    pub fn loop_periods(&self) -> usize {
+        match self {
+            Device::Prescribed(_) => 1,
+            Device::Voltage(v) => v
+                .tips()
+                .iter()
+                .filter_map(|t| match t {
+                    dynamic::ContactTip::Modal(m) => match &m.input {
+                        VoltageInput::Sampled(s) => Some((s.period / self.period()).round() as usize),
+                        VoltageInput::Continuous(_) => None,
+                    },
+                    dynamic::ContactTip::Prescribed => None,
+                })
+                .fold(1, usize::max),
+        }
     }
 
     /// Simulate `[t0, t1]` from body velocity `v0`. For voltage-driven tips

@@ -53,6 +53,78 @@ pub struct Scene {
     /// The sweep `piezostep sweep` runs when given no `--vary` (study scenes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub study: Option<Study>,
+    /// The measurement chain the run is seen through (MODEL §7): sensor,
+    /// ADC, filters, velocity estimator, or video tracking.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instrument: Option<crate::instrument::Instrument>,
+    /// The release procedure (the ramp): where and when the body is let go.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub release: Option<ReleaseSpec>,
+    /// Imperfections of the real plant that the feedforward design does
+    /// not know of.
+    #[serde(default)]
+    pub imperfections: Imperfections,
+}
+
+/// A body released at rest on the tilted track, undriven (MODEL §7A's
+/// friction ramp; experiments with `procedure = "release"`). The drive is
+/// not used by the 1-D release model.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReleaseSpec {
+    /// Release time on the instrument's clock (the video's t = 0 is its
+    /// first frame), s.
+    #[serde(default)]
+    pub time: f64,
+    /// The instrument's position reading at the release, m (positions are
+    /// read along the slope, increasing downhill).
+    #[serde(default)]
+    pub start: f64,
+    /// How long the 3-D engine films the slide, s.
+    #[serde(default = "default_release_duration")]
+    pub duration: f64,
+}
+
+fn default_release_duration() -> f64 {
+    0.5
+}
+
+/// Imperfections of the built device (MODEL §7): the plant deviates from
+/// the nominal scene while the feedforward inputs stay designed for the
+/// nominal one. All default to the ideal device.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Imperfections {
+    /// Actual over nominal voltage gain of each actuator (stack gain
+    /// mismatch; the tripod's legs use element 0), –.
+    pub gain: [f64; 2],
+    /// Actual over nominal natural frequency of each actuator, –.
+    pub omega_scale: [f64; 2],
+    /// Timing error of actuator 2's input against actuator 1's, periods
+    /// (a phase error: φ_actual = φ + phase_error).
+    pub phase_error: f64,
+    /// Amplifier output limits [min, max], V, applied to the played
+    /// voltages (saturation); omitted = none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub amplifier_limit: Option<[f64; 2]>,
+}
+
+impl Default for Imperfections {
+    fn default() -> Self {
+        Imperfections {
+            gain: [1.0, 1.0],
+            omega_scale: [1.0, 1.0],
+            phase_error: 0.0,
+            amplifier_limit: None,
+        }
+    }
+}
+
+impl Imperfections {
+    /// True for the ideal device (nothing to apply).
+    pub fn is_ideal(&self) -> bool {
+        *self == Imperfections::default()
+    }
 }
 
 /// A triangular position scan (MODEL §5): step toward +y_trans, reverse the
@@ -234,6 +306,9 @@ pub enum InputName {
     /// Samples from `voltage.file` (e.g. written by `piezostep feedforward`).
     #[serde(rename = "file")]
     File,
+    /// The optimal inverse prepared as in the lab (MODEL §7B; `voltage.lab`).
+    #[serde(rename = "lab")]
+    Lab,
 }
 
 /// Tripod T-body stepper (MODEL §1A).
@@ -382,6 +457,8 @@ pub struct Voltage {
     pub frf: Option<String>,
     /// Optimal inverse settings.
     pub optimal: Optimal,
+    /// The lab's preparation of the optimal inverse (`input = "lab"`).
+    pub lab: crate::piezo::feedforward::LabPipeline,
 }
 
 impl Default for Voltage {
@@ -394,6 +471,7 @@ impl Default for Voltage {
             coupling: [0.0, 0.0],
             frf: None,
             optimal: Optimal::default(),
+            lab: Default::default(),
         }
     }
 }

@@ -108,6 +108,20 @@ impl Scene {
         if let Some(e) = &self.engine {
             self.validate_engine(&c, e)?;
         }
+        if let Some(i) = &self.instrument {
+            i.check(1.0 / d.frequency).map_err(|e| SceneError::Invalid {
+                path: path.to_path_buf(),
+                key: e.key,
+                value: "(as given)".into(),
+                allowed: e.allowed,
+            })?;
+        }
+        self.validate_imperfections(&c)?;
+        if let Some(r) = &self.release {
+            c.check("release.time", r.time, r.time.abs() < 1e3, "a finite time, s")?;
+            c.check("release.start", r.start, r.start.abs() < 1e3, "a finite position, m")?;
+            c.positive("release.duration", r.duration, "s")?;
+        }
         for key in self.sensitivity_keys() {
             if let Err(why) = self.try_scaled(&key, 1.0) {
                 return Err(SceneError::Invalid {
@@ -227,7 +241,7 @@ impl Scene {
                 "voltage.dac_rate",
                 v.dac_rate,
                 self.device == DeviceKind::Tripod
-                    && !matches!(input, InputName::Optimal | InputName::File),
+                    && !matches!(input, InputName::Optimal | InputName::Lab | InputName::File),
                 "> 0 Hz (0 = continuous input: tripod with dc, inverse or inverse+friction only)",
             )?;
         } else {
@@ -267,6 +281,9 @@ impl Scene {
             o.periods % 2 == 1,
             "an odd number of periods (the central one is played)",
         )?;
+        if input == InputName::Lab {
+            self.validate_lab(c)?;
+        }
         if input == InputName::File && v.file.is_none() {
             return Err(SceneError::Invalid {
                 path: c.path.to_path_buf(),
@@ -375,6 +392,74 @@ impl Scene {
                     "1 or 2",
                 )?;
             }
+        }
+        Ok(())
+    }
+
+    fn validate_lab(&self, c: &Checker) -> Result<(), SceneError> {
+        let l = &self.voltage.lab;
+        let total = l.pre_periods + l.periods + l.post_periods;
+        c.count("voltage.lab.periods", l.periods, 1)?;
+        c.check(
+            "voltage.lab.keep",
+            l.keep[1] as f64,
+            l.keep[0] < l.keep[1] && l.keep[1] <= total,
+            &format!("[first, end) periods with first < end ≤ the window's {total}"),
+        )?;
+        c.check(
+            "voltage.lab.fft_points",
+            l.fft_points as f64,
+            l.fft_points >= 16 * total,
+            &format!("at least 16 points per period of the {total}-period window"),
+        )?;
+        c.count("voltage.lab.prefilter_order", l.prefilter_order, 1)?;
+        let nyquist = 0.5 * l.fft_points as f64 * self.drive.frequency / total as f64;
+        c.check(
+            "voltage.lab.prefilter_cutoff",
+            l.prefilter_cutoff,
+            l.prefilter_cutoff > 0.0 && l.prefilter_cutoff < nyquist,
+            &format!("between 0 and the FFT grid's Nyquist frequency {nyquist:.0} Hz"),
+        )?;
+        c.positive("voltage.lab.dc_from", l.dc_from, "Hz")
+    }
+
+    fn validate_imperfections(&self, c: &Checker) -> Result<(), SceneError> {
+        let m = &self.imperfections;
+        for i in 0..2 {
+            let key = format!("imperfections.gain[{i}]");
+            c.check(&key, m.gain[i], m.gain[i] > 0.0 && m.gain[i] <= 2.0, "a factor in (0, 2]")?;
+            let key = format!("imperfections.omega_scale[{i}]");
+            let w = m.omega_scale[i];
+            c.check(&key, w, w > 0.2 && w <= 5.0, "a factor in (0.2, 5]")?;
+        }
+        c.check(
+            "imperfections.phase_error",
+            m.phase_error,
+            m.phase_error.abs() <= 0.5,
+            "a timing error within ±0.5 periods",
+        )?;
+        if let Some([lo, hi]) = m.amplifier_limit {
+            c.check(
+                "imperfections.amplifier_limit",
+                hi - lo,
+                lo.is_finite() && hi > lo,
+                "[min, max] with min < max, V",
+            )?;
+            c.check(
+                "imperfections.amplifier_limit",
+                self.voltage.dac_rate,
+                self.voltage.dac_rate > 0.0,
+                "sampled inputs (voltage.dac_rate > 0): a continuous input cannot be clipped",
+            )?;
+        }
+        if !m.is_ideal() && !self.voltage_driven() {
+            let ok = m.gain == [1.0, 1.0] && m.omega_scale == [1.0, 1.0] && m.amplifier_limit.is_none();
+            c.check(
+                "imperfections",
+                0.0,
+                ok || self.voltage_driven(),
+                "gain, omega_scale and amplifier_limit act on voltage-driven tips (tip = \"voltage\")",
+            )?;
         }
         Ok(())
     }

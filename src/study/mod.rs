@@ -9,11 +9,13 @@
 //! - [`plot`]: the sweep's plots (PNG, SVG);
 //! - [`compare`]: the ROM-vs-3-D report of one scene.
 
+pub mod calibrate;
 pub mod compare;
 pub mod grid;
 pub mod merge;
 pub mod plot;
 pub mod sweep;
+pub mod validate;
 
 pub use compare::{write_comparison, Comparison};
 pub use grid::{Axis, Grid, Shard};

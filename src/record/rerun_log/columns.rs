@@ -124,6 +124,8 @@ pub(super) mod colour {
     pub const ENGINE: [u8; 3] = [30, 60, 160];
     /// The reduced-order model.
     pub const ROM: [u8; 3] = [240, 140, 20];
+    /// A measured series (what the instrument chain makes of the motion).
+    pub const MEASURED: [u8; 3] = [200, 30, 150];
     /// Tips, one per contact (cycled).
     pub const TIPS: [[u8; 3]; 4] = [
         [120, 120, 120],
@@ -131,4 +133,23 @@ pub(super) mod colour {
         [0, 150, 150],
         [180, 150, 0],
     ];
+}
+
+/// The instrument's series beside the true motion: `plots/velocity/measured`,
+/// `plots/position/measured` and `plots/position/true` (the true position on
+/// the same samples), on `sim_time` shifted by `offset` s.
+pub(super) fn measured_series(
+    rec: &RecordingStream,
+    m: &crate::job::measure::MeasuredRun,
+    offset: f64,
+) -> Result<(), RecordError> {
+    let s = &m.series;
+    let index = Index {
+        sim_time: s.t.iter().map(|t| t + offset).collect(),
+        step: None,
+    };
+    let label = format!("measured ({})", m.summary.chain);
+    series(rec, "plots/velocity/measured", &label, colour::MEASURED, &index, s.v.clone())?;
+    series(rec, "plots/position/measured", &label, colour::MEASURED, &index, s.y.clone())?;
+    series(rec, "plots/position/true", "true (instrument samples)", colour::ENGINE, &index, s.true_y.clone())
 }

@@ -10,6 +10,7 @@
 //! | `world/contacts/<contact>/normal` | Arrows3D | normal force on the tip's body, drawn at the scale in `summary` |
 //! | `world/contacts/<contact>/friction` | Arrows3D | friction force on the tip's body, same scale, coloured like the point |
 //! | `plots/velocity/body` | Scalars | body centre-of-mass velocity along y, m/s (`engine_body.csv` `vy`) |
+//! | `plots/velocity/measured`, `plots/position/measured`, `plots/position/true` | Scalars | with an `[instrument]`: the run's last periods through the chain, and the true position on the same samples |
 //! | `plots/velocity/rom` | Scalars | the reduced-order model from rest, m/s (`rom_vy`) |
 //! | `plots/tip/<contact>` | Scalars | the tip's velocity along y relative to its body, m/s (`engine_contacts.csv` `tip_vy`) |
 //! | `plots/force/normal/<contact>` | Scalars | normal force, N (`normal`) |
@@ -58,6 +59,17 @@ pub fn log_engine_report(rec: &RecordingStream, report: &EngineReport) -> Result
     let scale = force_scale(report);
     log_contacts(rec, report, &index, scale)?;
     log_body_series(rec, report, &index)?;
+    if let Some(m) = &report.measured {
+        // Series measured on the run's own samples are on its clock; a
+        // repeated last cycle starts at that cycle.
+        let offset = if m.series.t.last().is_some_and(|&t| t <= run.records.last().map_or(0.0, |r| r.t) + 1e-9) {
+            0.0
+        } else {
+            let per = (report.setup.actuators[0].drive.period() / run.dt).round() as usize;
+            ((run.records.len() - 1) / per * per - per) as f64 * run.dt
+        };
+        super::columns::measured_series(rec, m, offset)?;
+    }
     let observed = observed_iterates(report);
     log_poincare(
         rec,

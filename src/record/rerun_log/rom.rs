@@ -7,6 +7,7 @@
 //! | `plots/force/friction/c<i>` | Scalars | friction force on the body, N (`c<i>_friction`) |
 //! | `plots/stick/c<i>` | Scalars | 1 sticking, 0 slipping (`c<i>_stick`) |
 //! | `plots/position/rom` | Scalars | body position, m (`y`) |
+//! | `plots/velocity/measured`, `plots/position/measured`, `plots/position/true` | Scalars | with an `[instrument]`: the steady cycle repeated (from its start) through the chain, and the true position on the same samples (relative to the steady cycle's start) |
 //! | `states/c<i>` | StateChange | `stick` / `slip` lanes, at the exact switching times |
 //! | `poincare/rom/offset_<k>` | Points2D | (X, P\[X\]) of the k-th map (k = 0: the section at t = 0), mm/s |
 //! | `poincare/diagonal` | LineStrips2D | X = P\[X\] |
@@ -15,7 +16,7 @@
 //! Rows are the `run.csv` samples (`simulation.samples_per_cycle` per
 //! period, on `sim_time`), so the recording and the CSV hold the same numbers.
 
-use super::columns::{colour, series, stick_states, Index};
+use super::columns::{colour, measured_series, series, stick_states, Index};
 use super::results::{log_poincare, log_summary_text};
 use super::RecordError;
 use crate::job::RomReport;
@@ -79,6 +80,9 @@ pub fn log_rom_report(
             c("stick"),
         )?;
         log_switches(rec, report, i - 1)?;
+    }
+    if let Some(m) = &report.measured {
+        measured_series(rec, m, report.steady.cycle_start)?;
     }
     log_poincare(rec, Some(&report.maps), None)?;
     log_summary_text(rec, &summary_markdown(summary))

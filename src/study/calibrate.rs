@@ -1,0 +1,658 @@
+//! Calibration: weighted least squares of a model's *measured* outputs
+//! (the run seen through the scene's instrument chain) against an
+//! experiment's data.
+//!
+//! - Each fitted key has bounds `[lo, hi]`; the optimiser works on
+//!   `u = (θ − lo)/(hi − lo) ∈ [0, 1]` and never evaluates outside (a point
+//!   outside is clamped and pays a quadratic penalty), with argmin's
+//!   Nelder–Mead from several deterministic starts (the box centre and
+//!   Halton points), run in parallel (rayon).
+//! - At the best point the weighted residuals' Jacobian `J` (central
+//!   differences in `u`, one-sided at a bound) gives the covariance
+//!   `(JᵀJ)⁻¹` (pseudo-inverse over the identifiable directions), 95 %
+//!   intervals `±1.96 σ`, correlations, and identifiability: the singular
+//!   values of `J` with each fitted key scaled to its box, where a singular
+//!   value below 1 means the data move χ² by less than 1 over the whole box
+//!   along that combination — the data cannot tell its keys apart.
+//! - Readings are predicted as their expectation for the fit (a video's
+//!   rounding to its resolution averages out; a rounded reading makes χ² a
+//!   staircase), and exactly as the instrument reads them for the report's
+//!   residuals.
+
+use crate::experiment::{EngineKind, Experiment};
+use crate::job::lab::{predict, Readings};
+use crate::job::JobError;
+use crate::scene::load_scene;
+use argmin::core::{CostFunction, Executor, State};
+use argmin::solver::neldermead::NelderMead;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// One `--fit KEY=LO:HI`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FitKey {
+    /// Scene key (numeric; `name[i]` for an array element).
+    pub key: String,
+    /// Lower bound.
+    pub lo: f64,
+    /// Upper bound.
+    pub hi: f64,
+}
+
+impl FitKey {
+    /// Parse `KEY=LO:HI`; the message says what is allowed.
+    pub fn parse(arg: &str) -> Result<FitKey, String> {
+        let usage = || format!("--fit {arg}: expected KEY=LO:HI with LO < HI, e.g. --fit friction.mu_k=0.2:0.6");
+        let (key, range) = arg.split_once('=').ok_or_else(usage)?;
+        let (lo, hi) = range.split_once(':').ok_or_else(usage)?;
+        let num = |s: &str| s.trim().parse::<f64>().ok().filter(|v| v.is_finite());
+        match (num(lo), num(hi)) {
+            (Some(lo), Some(hi)) if lo < hi && !key.trim().is_empty() => Ok(FitKey {
+                key: key.trim().to_string(),
+                lo,
+                hi,
+            }),
+            _ => Err(usage()),
+        }
+    }
+
+    fn value(&self, u: f64) -> f64 {
+        self.lo + u.clamp(0.0, 1.0) * (self.hi - self.lo)
+    }
+}
+
+/// Calibration settings.
+#[derive(Clone, Debug)]
+pub struct CalibrationOptions {
+    /// The fitted keys.
+    pub fits: Vec<FitKey>,
+    /// Engine the model runs in.
+    pub engine: EngineKind,
+    /// Optimiser starts.
+    pub starts: usize,
+    /// Nelder–Mead iterations per start.
+    pub iterations: u64,
+    /// Overrides applied at every point (before the fitted values).
+    pub sets: Vec<String>,
+}
+
+/// A fitted key's result.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FittedValue {
+    /// Scene key.
+    pub key: String,
+    /// Best value.
+    pub value: f64,
+    /// 1σ from the Jacobian (`None` when not identifiable).
+    pub sigma: Option<f64>,
+    /// 95 % interval `value ± 1.96 σ`.
+    pub interval: Option<[f64; 2]>,
+    /// The same, σ scaled by √(χ²/dof) when that exceeds 1 (the data
+    /// scatter more than their σ say).
+    pub interval_scaled: Option<[f64; 2]>,
+    /// Bounds.
+    pub bounds: [f64; 2],
+    /// Whether the value sits at a bound (within 0.1 % of the box).
+    pub at_bound: bool,
+}
+
+/// One datum against the calibrated model.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Residual {
+    /// Condition and quantity.
+    pub label: String,
+    /// Measured value.
+    pub measured: f64,
+    /// σ.
+    pub sigma: f64,
+    /// Model prediction through the instrument chain.
+    pub model: f64,
+    /// (model − measured)/σ.
+    pub residual_sigma: f64,
+}
+
+/// A parameter combination and how well the data fix it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Direction {
+    /// Singular value of the box-scaled weighted Jacobian.
+    pub singular_value: f64,
+    /// The combination (unit vector over the fitted keys, box-scaled).
+    pub combination: Vec<f64>,
+    /// Whether the data fix it (singular value ≥ 1).
+    pub identifiable: bool,
+}
+
+/// The calibration result (`calibration.json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Calibration {
+    /// Experiment name.
+    pub experiment: String,
+    /// Engine.
+    pub engine: EngineKind,
+    /// Fitted values.
+    pub fitted: Vec<FittedValue>,
+    /// χ² at the best point (predicted as the instrument reads).
+    pub chi2: f64,
+    /// Degrees of freedom (data − fitted keys).
+    pub dof: i64,
+    /// Residuals.
+    pub residuals: Vec<Residual>,
+    /// Correlation matrix of the fitted keys.
+    pub correlations: Vec<Vec<f64>>,
+    /// Singular directions, largest first.
+    pub directions: Vec<Direction>,
+    /// Best χ² of every start (expected readings), and its point.
+    pub starts: Vec<(f64, Vec<f64>)>,
+    /// Model evaluations.
+    pub evaluations: usize,
+    /// Wall-clock time, s.
+    pub wall_time: f64,
+}
+
+/// The weighted least-squares problem over the unit box.
+struct Problem<'a> {
+    exp: &'a Experiment,
+    opts: &'a CalibrationOptions,
+    /// Per fitted key: for an array element `name[i]`, the scene's whole
+    /// array (a `--set` of one element needs the array in the file).
+    arrays: Vec<Option<(String, Vec<toml::Value>, usize)>>,
+    data: Vec<(f64, f64)>,
+    evaluations: std::sync::atomic::AtomicUsize,
+}
+
+impl Problem<'_> {
+    fn sets(&self, u: &[f64]) -> Vec<String> {
+        let mut sets = self.opts.sets.clone();
+        for ((f, x), array) in self.opts.fits.iter().zip(u).zip(&self.arrays) {
+            sets.push(match array {
+                Some((name, values, i)) => {
+                    let mut values = values.clone();
+                    values[*i] = toml::Value::Float(f.value(*x));
+                    format!("{name}={}", toml::Value::Array(values))
+                }
+                None => format!("{}={:e}", f.key, f.value(*x)),
+            });
+        }
+        sets
+    }
+
+    /// Weighted residuals at `u` (clamped into the box).
+    fn residuals(&self, u: &[f64], readings: Readings) -> Result<Vec<f64>, JobError> {
+        self.evaluations
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let sets = self.sets(u);
+        let predicted = predict(
+            self.exp,
+            self.opts.engine,
+            &self.exp.scene_path,
+            &sets,
+            &|_| {},
+            readings,
+        )?;
+        let values: Vec<f64> = predicted.into_iter().flat_map(|p| p.values).collect();
+        Ok(values
+            .iter()
+            .zip(&self.data)
+            .map(|(m, (d, s))| (m - d) / s)
+            .collect())
+    }
+
+    fn chi2(&self, u: &[f64]) -> f64 {
+        let penalty: f64 = u
+            .iter()
+            .map(|x| (x - x.clamp(0.0, 1.0)).powi(2))
+            .sum::<f64>()
+            * 1e6;
+        let clamped: Vec<f64> = u.iter().map(|x| x.clamp(0.0, 1.0)).collect();
+        match self.residuals(&clamped, Readings::Expected) {
+            Ok(r) => r.iter().map(|x| x * x).sum::<f64>() + penalty,
+            // A point where the model has no steady state is infeasible.
+            Err(_) => 1e30,
+        }
+    }
+}
+
+/// The `k`-th point of the Halton sequence in `dim` dimensions.
+fn halton(k: usize, dim: usize) -> Vec<f64> {
+    const PRIMES: [usize; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
+    (0..dim)
+        .map(|d| {
+            let b = PRIMES[d % PRIMES.len()];
+            let (mut f, mut r, mut i) = (1.0, 0.0, k);
+            while i > 0 {
+                f /= b as f64;
+                r += f * (i % b) as f64;
+                i /= b;
+            }
+            r
+        })
+        .collect()
+}
+
+/// Start points: the box centre, then Halton points kept off the faces.
+fn start_points(n: usize, dim: usize) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|k| match k {
+            0 => vec![0.5; dim],
+            _ => halton(k, dim).iter().map(|x| 0.1 + 0.8 * x).collect(),
+        })
+        .collect()
+}
+
+fn nelder_mead(problem: &Problem, start: Vec<f64>, iterations: u64) -> (f64, Vec<f64>) {
+    let dim = start.len();
+    let mut simplex = vec![start.clone()];
+    for j in 0..dim {
+        let mut v = start.clone();
+        v[j] += if v[j] > 0.5 { -0.15 } else { 0.15 };
+        simplex.push(v);
+    }
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(1e-8)
+        .expect("a finite tolerance");
+    let result = Executor::new(ProblemRef(problem), solver)
+        .configure(|s| s.max_iters(iterations))
+        .run();
+    match result {
+        Ok(r) => {
+            let state = r.state();
+            let best = state.get_best_param().cloned().unwrap_or(start);
+            (state.get_best_cost(), best)
+        }
+        Err(_) => (problem.chi2(&start), start),
+    }
+}
+
+/// argmin takes the problem by value; a reference keeps one shared counter.
+struct ProblemRef<'a, 'b>(&'a Problem<'b>);
+
+impl CostFunction for ProblemRef<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, u: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        Ok(self.0.chi2(u))
+    }
+}
+
+/// Central differences of the weighted residuals in `u` (one-sided at a
+/// bound), one key per task.
+fn jacobian(problem: &Problem, u: &[f64], step: f64) -> Result<DMatrix<f64>, JobError> {
+    let columns: Vec<Vec<f64>> = (0..u.len())
+        .into_par_iter()
+        .map(|j| {
+            let (mut a, mut b) = (u.to_vec(), u.to_vec());
+            a[j] = (u[j] + step).min(1.0);
+            b[j] = (u[j] - step).max(0.0);
+            let ra = problem.residuals(&a, Readings::Expected)?;
+            let rb = problem.residuals(&b, Readings::Expected)?;
+            let h = a[j] - b[j];
+            Ok(ra.iter().zip(&rb).map(|(x, y)| (x - y) / h).collect())
+        })
+        .collect::<Result<_, JobError>>()?;
+    let m = columns.first().map_or(0, |c| c.len());
+    Ok(DMatrix::from_fn(m, u.len(), |i, j| columns[j][i]))
+}
+
+/// Calibrate `opts.fits` on `exp`.
+pub fn calibrate(exp: &Experiment, opts: &CalibrationOptions) -> Result<Calibration, JobError> {
+    let started = std::time::Instant::now();
+    check_keys(exp, opts)?;
+    let data: Vec<(f64, f64)> = exp.data().iter().map(|d| (d.2, d.3)).collect();
+    let problem = Problem {
+        arrays: array_templates(exp, opts)?,
+        exp,
+        opts,
+        data,
+        evaluations: Default::default(),
+    };
+    let dim = opts.fits.len();
+    // Screen 4 points per start (the box centre and Halton points) and
+    // start Nelder–Mead from the best: a stick-slip model's χ² is rough
+    // (steady states switch between coexisting orbits), and a simplex
+    // started in the wrong basin stays there.
+    let n_starts = opts.starts.max(1);
+    let mut screened: Vec<(f64, Vec<f64>)> = start_points(4 * n_starts, dim)
+        .into_par_iter()
+        .map(|u| (problem.chi2(&u), u))
+        .collect();
+    screened.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let starts: Vec<(f64, Vec<f64>)> = screened
+        .into_iter()
+        .take(n_starts)
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|(_, s)| nelder_mead(&problem, s, opts.iterations))
+        .collect();
+    let (_, best) = starts
+        .iter()
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .cloned()
+        .expect("at least one start");
+    let best: Vec<f64> = best.iter().map(|x| x.clamp(0.0, 1.0)).collect();
+    let j = jacobian(&problem, &best, 1e-3)?;
+    let exact = problem.residuals(&best, Readings::Instrument)?;
+    let chi2: f64 = exact.iter().map(|r| r * r).sum();
+    let dof = problem.data.len() as i64 - dim as i64;
+    let (fitted, correlations, directions) = uncertainty(opts, &best, &j, chi2, dof);
+    let labels = exp.data();
+    let residuals = labels
+        .iter()
+        .zip(&exact)
+        .map(|((_, label, d, s), r)| Residual {
+            label: label.clone(),
+            measured: *d,
+            sigma: *s,
+            model: d + r * s,
+            residual_sigma: *r,
+        })
+        .collect();
+    Ok(Calibration {
+        experiment: exp.file.name.clone(),
+        engine: opts.engine,
+        fitted,
+        chi2,
+        dof,
+        residuals,
+        correlations,
+        directions,
+        starts: starts
+            .into_iter()
+            .map(|(c, u)| (c, opts.fits.iter().zip(&u).map(|(f, x)| f.value(*x)).collect()))
+            .collect(),
+        evaluations: problem
+            .evaluations
+            .load(std::sync::atomic::Ordering::Relaxed),
+        wall_time: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// The scene's arrays behind fitted elements `name[i]`.
+fn array_templates(
+    exp: &Experiment,
+    opts: &CalibrationOptions,
+) -> Result<Vec<Option<(String, Vec<toml::Value>, usize)>>, JobError> {
+    let scene = load_scene(&exp.scene_path, &opts.sets)?;
+    let tree = toml::Value::try_from(&scene).expect("a scene serializes");
+    Ok(opts
+        .fits
+        .iter()
+        .map(|f| {
+            let (name, rest) = f.key.rsplit_once('[')?;
+            let i: usize = rest.strip_suffix(']')?.parse().ok()?;
+            let mut node = &tree;
+            for part in name.split('.') {
+                node = node.get(part)?;
+            }
+            Some((name.to_string(), node.as_array()?.clone(), i))
+        })
+        .collect())
+}
+
+/// Every fitted key must be a numeric key of the experiment's scene.
+fn check_keys(exp: &Experiment, opts: &CalibrationOptions) -> Result<(), JobError> {
+    if opts.fits.is_empty() {
+        return Err(JobError::Engine(
+            "calibrate: give at least one --fit KEY=LO:HI".into(),
+        ));
+    }
+    let scene = load_scene(&exp.scene_path, &opts.sets)?;
+    for f in &opts.fits {
+        scene.numeric_value(&f.key).map_err(|why| {
+            JobError::Engine(format!(
+                "--fit {}: {}: {why}; a fitted key must be a numeric key of the scene (e.g. friction.mu_k, imperfections.omega_scale[0])",
+                f.key,
+                exp.scene_path.display()
+            ))
+        })?;
+    }
+    Ok(())
+}
+
+type Uncertainty = (Vec<FittedValue>, Vec<Vec<f64>>, Vec<Direction>);
+
+fn uncertainty(opts: &CalibrationOptions, u: &[f64], j: &DMatrix<f64>, chi2: f64, dof: i64) -> Uncertainty {
+    let dim = u.len();
+    let svd = j.clone().svd(false, true);
+    let v_t = svd.v_t.clone().expect("computed");
+    let mut order: Vec<usize> = (0..dim.min(svd.singular_values.len())).collect();
+    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let directions: Vec<Direction> = order
+        .iter()
+        .map(|&k| Direction {
+            singular_value: svd.singular_values[k],
+            combination: v_t.row(k).iter().copied().collect(),
+            identifiable: svd.singular_values[k] >= 1.0,
+        })
+        .collect();
+    // Covariance in u over the identifiable directions: V S⁻² Vᵀ.
+    let mut cov_u = DMatrix::<f64>::zeros(dim, dim);
+    for d in directions.iter().filter(|d| d.identifiable) {
+        let v = DVector::from_vec(d.combination.clone());
+        cov_u += &v * v.transpose() / (d.singular_value * d.singular_value);
+    }
+    let unidentified: Vec<&Direction> = directions.iter().filter(|d| !d.identifiable).collect();
+    let birge = if dof > 0 { (chi2 / dof as f64).sqrt().max(1.0) } else { 1.0 };
+    let fitted = opts
+        .fits
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let width = f.hi - f.lo;
+            // A key that takes part in an unidentified combination has no
+            // finite interval.
+            let free = unidentified.iter().any(|d| d.combination[i].abs() > 0.1);
+            let sigma = (!free).then(|| cov_u[(i, i)].sqrt() * width);
+            let value = f.value(u[i]);
+            let interval = |s: f64| [value - 1.96 * s, value + 1.96 * s];
+            FittedValue {
+                key: f.key.clone(),
+                value,
+                sigma,
+                interval: sigma.map(interval),
+                interval_scaled: sigma.map(|s| interval(s * birge)),
+                bounds: [f.lo, f.hi],
+                at_bound: u[i] < 1e-3 || u[i] > 1.0 - 1e-3,
+            }
+        })
+        .collect();
+    let correlations = (0..dim)
+        .map(|a| {
+            (0..dim)
+                .map(|b| {
+                    let d = (cov_u[(a, a)] * cov_u[(b, b)]).sqrt();
+                    if d > 0.0 {
+                        cov_u[(a, b)] / d
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (fitted, correlations, directions)
+}
+
+/// The calibrated scene: the experiment's scene extended with the fitted
+/// values (`extends` relative to `dir`, where the file is written).
+pub fn calibrated_scene(exp: &Experiment, cal: &Calibration, dir: &Path) -> Result<String, JobError> {
+    let scene = load_scene(&exp.scene_path, &[])?;
+    let mut tree = toml::Table::new();
+    for f in &cal.fitted {
+        set_in(&mut tree, &scene, &f.key, f.value)?;
+    }
+    let base = relative_path(dir, &exp.scene_path);
+    let mut text = format!(
+        "# Calibrated by `piezostep calibrate {}` ({} engine): χ² = {:.3} for {} dof.\n",
+        exp.path.display(),
+        match cal.engine {
+            EngineKind::Rom => "rom",
+            EngineKind::ThreeD => "3d",
+        },
+        cal.chi2,
+        cal.dof
+    );
+    for f in &cal.fitted {
+        let ci = f
+            .interval
+            .map_or("not identifiable".to_string(), |[a, b]| format!("95 % {a:.6e} … {b:.6e}"));
+        text += &format!("# {} = {:.6e} ({ci})\n", f.key, f.value);
+    }
+    text += &format!("extends = {:?}\n\n", base.to_string_lossy());
+    text += &toml::to_string(&tree).expect("a table serializes");
+    Ok(text)
+}
+
+/// Put `value` at `key` into `tree`; an array element carries the rest of
+/// the scene's array.
+fn set_in(tree: &mut toml::Table, scene: &crate::scene::Scene, key: &str, value: f64) -> Result<(), JobError> {
+    let full = toml::Value::try_from(scene).expect("a scene serializes");
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut node = tree;
+    let mut source = &full;
+    for p in &parts[..parts.len() - 1] {
+        source = source.get(p).unwrap_or(&toml::Value::Boolean(false));
+        node = node
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .expect("a section");
+    }
+    let last = parts[parts.len() - 1];
+    match last.split_once('[') {
+        Some((name, rest)) => {
+            let i: usize = rest.trim_end_matches(']').parse().map_err(|_| {
+                JobError::Engine(format!("--fit {key}: not an array element"))
+            })?;
+            let mut array = match node.get(name) {
+                Some(toml::Value::Array(a)) => a.clone(),
+                _ => source
+                    .get(name)
+                    .and_then(|v| v.as_array())
+                    .cloned()
+                    .unwrap_or_default(),
+            };
+            if i >= array.len() {
+                return Err(JobError::Engine(format!("--fit {key}: index outside the array")));
+            }
+            array[i] = toml::Value::Float(value);
+            node.insert(name.to_string(), toml::Value::Array(array));
+        }
+        None => {
+            node.insert(last.to_string(), toml::Value::Float(value));
+        }
+    }
+    Ok(())
+}
+
+/// `to` relative to the directory `from` (both made absolute).
+pub fn relative_path(from: &Path, to: &Path) -> PathBuf {
+    let abs = |p: &Path| {
+        std::fs::canonicalize(p).unwrap_or_else(|_| {
+            std::env::current_dir()
+                .map(|d| d.join(p))
+                .unwrap_or_else(|_| p.to_path_buf())
+        })
+    };
+    let (a, b) = (abs(from), abs(to));
+    let (ac, bc): (Vec<_>, Vec<_>) = (a.components().collect(), b.components().collect());
+    let common = ac.iter().zip(&bc).take_while(|(x, y)| x == y).count();
+    let mut out = PathBuf::new();
+    for _ in common..ac.len() {
+        out.push("..");
+    }
+    for c in &bc[common..] {
+        out.push(c);
+    }
+    out
+}
+
+/// Write `calibration.json`, `calibration.md` and `calibrated.toml` into
+/// `dir`; returns the paths.
+pub fn write_calibration(
+    exp: &Experiment,
+    cal: &Calibration,
+    dir: &Path,
+    rerun_3d: Option<&[(String, f64, f64)]>,
+) -> Result<Vec<PathBuf>, JobError> {
+    let io = |e: std::io::Error| JobError::Engine(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let json = dir.join("calibration.json");
+    let value = serde_json::json!({ "calibration": cal, "rerun_3d": rerun_3d.map(|r| r.iter().map(|(l, rom, d3)| serde_json::json!({"label": l, "rom": rom, "3d": d3, "relative_difference": (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE)})).collect::<Vec<_>>()) });
+    std::fs::write(&json, serde_json::to_string_pretty(&value).expect("serializes")).map_err(io)?;
+    let scene = dir.join("calibrated.toml");
+    std::fs::write(&scene, calibrated_scene(exp, cal, dir)?).map_err(io)?;
+    let md = dir.join("calibration.md");
+    std::fs::write(&md, markdown(exp, cal, rerun_3d)).map_err(io)?;
+    Ok(vec![json, md, scene])
+}
+
+fn markdown(exp: &Experiment, cal: &Calibration, rerun_3d: Option<&[(String, f64, f64)]>) -> String {
+    let mut s = format!(
+        "# Calibration: {}\n\n{}\n\nScene `{}`, engine {}, instrument: {}. χ² = {:.3} for {} degrees of freedom ({} model evaluations, {:.1} s).\n\n",
+        cal.experiment,
+        exp.file.description,
+        exp.file.scene,
+        match cal.engine { EngineKind::Rom => "rom", EngineKind::ThreeD => "3d" },
+        exp.file.instrument,
+        cal.chi2,
+        cal.dof,
+        cal.evaluations,
+        cal.wall_time
+    );
+    s += "## Fitted values\n\n| key | value | 1σ | 95 % interval | 95 % (σ × √(χ²/dof) if > 1) | bounds |\n|---|---|---|---|---|---|\n";
+    for f in &cal.fitted {
+        let opt = |x: Option<[f64; 2]>| x.map_or("not identifiable".into(), |[a, b]| format!("{a:.5e} … {b:.5e}"));
+        s += &format!(
+            "| `{}` | {:.6e}{} | {} | {} | {} | {:e} … {:e} |\n",
+            f.key,
+            f.value,
+            if f.at_bound { " (at a bound)" } else { "" },
+            f.sigma.map_or("–".into(), |x| format!("{x:.3e}")),
+            opt(f.interval),
+            opt(f.interval_scaled),
+            f.bounds[0],
+            f.bounds[1]
+        );
+    }
+    s += "\n## Residuals (through the instrument chain)\n\n| datum | measured | σ | model | (model − measured)/σ |\n|---|---|---|---|---|\n";
+    for r in &cal.residuals {
+        s += &format!(
+            "| {} | {:.6e} | {:.3e} | {:.6e} | {:+.2} |\n",
+            r.label, r.measured, r.sigma, r.model, r.residual_sigma
+        );
+    }
+    s += "\n## Correlations\n\n| | ";
+    s += &cal.fitted.iter().map(|f| format!("`{}`", f.key)).collect::<Vec<_>>().join(" | ");
+    s += " |\n|---|";
+    s += &"---|".repeat(cal.fitted.len());
+    s += "\n";
+    for (i, row) in cal.correlations.iter().enumerate() {
+        s += &format!("| `{}` | ", cal.fitted[i].key);
+        s += &row.iter().map(|c| if c.is_finite() { format!("{c:+.3}") } else { "–".into() }).collect::<Vec<_>>().join(" | ");
+        s += " |\n";
+    }
+    s += "\n## Identifiability\n\nSingular values of the weighted Jacobian with each key scaled to its box; below 1 the data change χ² by less than 1 across the whole box along that combination.\n\n| singular value | combination | identifiable |\n|---|---|---|\n";
+    for d in &cal.directions {
+        let combo = d
+            .combination
+            .iter()
+            .zip(&cal.fitted)
+            .map(|(c, f)| format!("{c:+.3}·`{}`", f.key))
+            .collect::<Vec<_>>()
+            .join(" ");
+        s += &format!("| {:.4e} | {combo} | {} |\n", d.singular_value, if d.identifiable { "yes" } else { "**no**" });
+    }
+    s += "\n## Starts\n\n| χ² (expected readings) | point |\n|---|---|\n";
+    for (c, p) in &cal.starts {
+        s += &format!("| {c:.4} | {} |\n", p.iter().map(|x| format!("{x:.5e}")).collect::<Vec<_>>().join(", "));
+    }
+    if let Some(r) = rerun_3d {
+        s += "\n## The fitted point in 3-D\n\n| datum | ROM | 3-D | 3-D − ROM (relative) |\n|---|---|---|---|\n";
+        for (l, rom, d3) in r {
+            s += &format!("| {l} | {rom:.6e} | {d3:.6e} | {:+.3} % |\n", 100.0 * (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE));
+        }
+    }
+    s
+}

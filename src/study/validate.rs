@@ -1,0 +1,275 @@
+//! Validation: every shipped experiment against several model variants,
+//! each prediction taken *through the instrument chain*, with its residual
+//! in σ — one report (Markdown + JSON + a figure).
+//!
+//! Variants: the kinematic ROM (tips follow the waveform), the voltage ROM
+//! with μ_s > μ_k (the scene as built), the voltage ROM with μ_s = μ_k, the
+//! 3-D engine, and the calibrated scene. A variant that does not apply to
+//! an experiment (a voltage variant for the undriven ramp) is left out.
+
+use crate::experiment::{EngineKind, Experiment, Procedure};
+use crate::job::lab::{predict, predict_condition, Readings};
+use crate::job::JobError;
+use crate::scene::{load_scene, DeviceKind, Scene, TipMode};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// A model variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variant {
+    /// Reduced-order model, tips on the waveform.
+    KinematicRom,
+    /// Reduced-order model with the voltage-driven tips, μ_s > μ_k.
+    VoltageRom,
+    /// The same with μ_s = μ_k.
+    VoltageRomEqualMu,
+    /// The 3-D engine on the scene as built.
+    Engine3d,
+    /// The calibrated scene (reduced-order model).
+    Calibrated,
+}
+
+impl Variant {
+    /// Every variant, in report order.
+    pub const ALL: [Variant; 5] = [
+        Variant::KinematicRom,
+        Variant::VoltageRom,
+        Variant::VoltageRomEqualMu,
+        Variant::Engine3d,
+        Variant::Calibrated,
+    ];
+
+    /// Report label.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Variant::KinematicRom => "kinematic ROM",
+            Variant::VoltageRom => "voltage ROM, μ_s > μ_k",
+            Variant::VoltageRomEqualMu => "voltage ROM, μ_s = μ_k",
+            Variant::Engine3d => "3-D engine",
+            Variant::Calibrated => "calibrated scene",
+        }
+    }
+
+    fn engine(&self) -> EngineKind {
+        match self {
+            Variant::Engine3d => EngineKind::ThreeD,
+            _ => EngineKind::Rom,
+        }
+    }
+
+    /// How the variant changes a scene; `None` if it does not apply.
+    fn applies(&self, exp: &Experiment, scene: &Scene) -> bool {
+        let voltage = scene.voltage_driven();
+        match self {
+            Variant::KinematicRom => exp.file.procedure == Procedure::Steady,
+            Variant::VoltageRom | Variant::VoltageRomEqualMu => voltage,
+            Variant::Engine3d => scene.engine.is_some(),
+            Variant::Calibrated => exp.calibrated_path.is_some(),
+        }
+    }
+}
+
+fn edit(variant: Variant) -> impl Fn(&mut Scene) + Sync {
+    move |s: &mut Scene| match variant {
+        Variant::KinematicRom => match s.device {
+            DeviceKind::Tripod => s.tripod.tip = TipMode::Kinematic,
+            DeviceKind::Stage => {
+                s.stage.tip = TipMode::Kinematic;
+                if let Some(e) = &mut s.engine {
+                    e.tips = None;
+                }
+            }
+        },
+        Variant::VoltageRomEqualMu => s.friction.mu_s = s.friction.mu_k,
+        _ => {}
+    }
+}
+
+/// One variant's predictions for one experiment.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VariantResult {
+    /// The variant.
+    pub variant: Variant,
+    /// Label.
+    pub label: String,
+    /// Predicted measured numbers (one per datum), or the error that
+    /// stopped the variant.
+    pub predicted: Vec<f64>,
+    /// (predicted − measured)/σ per datum.
+    pub residual_sigma: Vec<f64>,
+    /// Σ residual².
+    pub chi2: f64,
+    /// Conditions without data (`predict`): label and measured mean velocity.
+    pub predictions: Vec<(String, f64)>,
+    /// Why the variant has no result.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// One experiment in the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExperimentReport {
+    /// Name.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// Instrument chain.
+    pub instrument: String,
+    /// The data: label, value, σ.
+    pub data: Vec<(String, f64, f64)>,
+    /// Per variant.
+    pub variants: Vec<VariantResult>,
+}
+
+/// Run `experiments` against the variants (`skip_3d` leaves the 3-D
+/// engine out).
+pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentReport> {
+    experiments
+        .iter()
+        .map(|exp| {
+            let base = load_scene(&exp.scene_path, &exp.sets(0));
+            let variants: Vec<Variant> = Variant::ALL
+                .into_iter()
+                .filter(|v| !(skip_3d && *v == Variant::Engine3d))
+                .filter(|v| base.as_ref().is_ok_and(|s| v.applies(exp, s)))
+                .collect();
+            let results = variants.par_iter().map(|v| run_variant(exp, *v)).collect();
+            ExperimentReport {
+                name: exp.file.name.clone(),
+                description: exp.file.description.clone(),
+                instrument: exp.file.instrument.clone(),
+                data: exp.data().into_iter().map(|(_, l, v, s)| (l, v, s)).collect(),
+                variants: results,
+            }
+        })
+        .collect()
+}
+
+fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
+    let scene_path = match variant {
+        Variant::Calibrated => exp.calibrated_path.clone().expect("applies() checked"),
+        _ => exp.scene_path.clone(),
+    };
+    let outcome = (|| -> Result<(Vec<f64>, Vec<(String, f64)>), JobError> {
+        let e = edit(variant);
+        let points = predict(exp, variant.engine(), &scene_path, &[], &e, Readings::Instrument)?;
+        let values: Vec<f64> = points.into_iter().flat_map(|p| p.values).collect();
+        let extra = exp
+            .file
+            .predict
+            .par_iter()
+            .map(|p| {
+                let mut scene = load_scene(&scene_path, &crate::experiment::set_args(&p.set))?;
+                e(&mut scene);
+                let r = predict_condition(&scene, &scene_path, variant.engine())?;
+                Ok((p.label.clone(), r.measured.map_or(f64::NAN, |m| m.mean_velocity)))
+            })
+            .collect::<Result<Vec<_>, JobError>>()?;
+        Ok((values, extra))
+    })();
+    let data = exp.data();
+    match outcome {
+        Ok((predicted, predictions)) => {
+            let residual_sigma: Vec<f64> = predicted
+                .iter()
+                .zip(&data)
+                .map(|(p, d)| (p - d.2) / d.3)
+                .collect();
+            VariantResult {
+                variant,
+                label: variant.label().into(),
+                chi2: residual_sigma.iter().map(|r| r * r).sum(),
+                predicted,
+                residual_sigma,
+                predictions,
+                error: None,
+            }
+        }
+        Err(e) => VariantResult {
+            variant,
+            label: variant.label().into(),
+            predicted: Vec::new(),
+            residual_sigma: Vec::new(),
+            chi2: f64::NAN,
+            predictions: Vec::new(),
+            error: Some(e.to_string()),
+        },
+    }
+}
+
+/// Write `validation.json` and `validation.md` into `dir`.
+pub fn write_validation(reports: &[ExperimentReport], dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)?;
+    let json = dir.join("validation.json");
+    std::fs::write(&json, serde_json::to_string_pretty(reports).expect("serializes"))?;
+    let md = dir.join("validation.md");
+    std::fs::write(&md, markdown(reports))?;
+    Ok(vec![json, md])
+}
+
+fn markdown(reports: &[ExperimentReport]) -> String {
+    let mut s = String::from(
+        "# Validation against the lab\n\nEvery prediction is taken through the experiment's instrument chain (the scene's `[instrument]`) and compared with the measured number; residuals are (model − measured)/σ.\n",
+    );
+    for r in reports {
+        s += &format!("\n## {}\n\n{}\n\nInstrument: {}.\n\n", r.name, r.description, r.instrument);
+        let show_rows = r.data.len() <= 6;
+        s += "| variant | χ² |";
+        if show_rows {
+            for (l, v, sg) in &r.data {
+                s += &format!(" {l} ({v:.4e} ± {sg:.1e}) |");
+            }
+        }
+        s += "\n|---|---|";
+        if show_rows {
+            s += &"---|".repeat(r.data.len());
+        }
+        s += "\n";
+        for v in &r.variants {
+            if let Some(e) = &v.error {
+                s += &format!("| {} | — | {} |\n", v.label, e.replace('|', "/"));
+                continue;
+            }
+            s += &format!("| {} | {:.2} |", v.label, v.chi2);
+            if show_rows {
+                for (p, res) in v.predicted.iter().zip(&v.residual_sigma) {
+                    s += &format!(" {p:.4e} ({res:+.1} σ) |");
+                }
+            }
+            s += "\n";
+        }
+        if !show_rows {
+            s += &format!(
+                "\n({} data; per-datum residuals in `validation.json`. RMS residual: {}.)\n",
+                r.data.len(),
+                r.variants
+                    .iter()
+                    .filter(|v| v.error.is_none())
+                    .map(|v| format!("{} {:.2} σ", v.label, (v.chi2 / r.data.len() as f64).sqrt()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let with_predictions: Vec<&VariantResult> =
+            r.variants.iter().filter(|v| !v.predictions.is_empty()).collect();
+        if !with_predictions.is_empty() {
+            s += "\nPredicted measured mean velocity where no data were given:\n\n| variant |";
+            for (l, _) in &with_predictions[0].predictions {
+                s += &format!(" {l} |");
+            }
+            s += "\n|---|";
+            s += &"---|".repeat(with_predictions[0].predictions.len());
+            s += "\n";
+            for v in with_predictions {
+                s += &format!("| {} |", v.label);
+                for (_, p) in &v.predictions {
+                    s += &format!(" {:.2} mm/s |", p * 1e3);
+                }
+                s += "\n";
+            }
+        }
+    }
+    s
+}

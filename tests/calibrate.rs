@@ -1,0 +1,179 @@
+//! Calibration recovers parameters from synthetic data that the model itself
+//! generated through its instrument chain, reports what the data cannot
+//! tell apart, and rejects malformed experiments and `--fit` keys with
+//! messages naming the file and the key.
+
+mod common;
+
+use common::{piezostep, scene_path};
+use piezostep::experiment::{EngineKind, Experiment};
+use piezostep::job::lab::{predict, Readings};
+use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
+use std::path::Path;
+
+/// A kinematic tripod seen through an exact camera, at three amplitudes,
+/// with `data` (mean velocities, m/s) of σ = 0.2 mm/s.
+fn synthetic(dir: &Path, data: [f64; 3]) -> Experiment {
+    let base = scene_path("tripod.toml");
+    std::fs::write(
+        dir.join("scene.toml"),
+        format!(
+            "extends = {:?}\n[instrument.video]\nframe_rate = 60.0\nresolution = 0.0\ndistance = 0.02\n",
+            base.to_str().unwrap()
+        ),
+    )
+    .unwrap();
+    let mut text = String::from(
+        "name = \"synthetic\"\nscene = \"scene.toml\"\ninstrument = \"ideal video\"\n",
+    );
+    for (a, v) in [100e-6, 150e-6, 200e-6].iter().zip(data) {
+        text += &format!(
+            "[[point]]\nlabel = \"{a}\"\nset = {{ \"drive.amplitude\" = {a:e} }}\nmeasured = [{{ quantity = \"mean_velocity\", value = {v:e}, sigma = 2e-4 }}]\n"
+        );
+    }
+    std::fs::write(dir.join("exp.toml"), text).unwrap();
+    Experiment::load(&dir.join("exp.toml")).unwrap()
+}
+
+fn model(exp: &Experiment, sets: &[&str]) -> Vec<f64> {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    predict(exp, EngineKind::Rom, &exp.scene_path, &sets, &|_| {}, Readings::Instrument)
+        .unwrap()
+        .into_iter()
+        .flat_map(|p| p.values)
+        .collect()
+}
+
+#[test]
+fn calibrate_recovers_the_parameters_that_made_the_data() {
+    let dir = tempfile::tempdir().unwrap();
+    let probe = synthetic(dir.path(), [0.0; 3]);
+    // Truth: μ_k = 0.33 on a track tilted by 0.05 rad.
+    let truth = model(&probe, &["friction.mu_k=0.33", "track.tilt=0.05"]);
+    let exp = synthetic(dir.path(), [truth[0], truth[1], truth[2]]);
+    let opts = CalibrationOptions {
+        fits: vec![
+            FitKey::parse("friction.mu_k=0.2:0.55").unwrap(),
+            FitKey::parse("track.tilt=-0.1:0.1").unwrap(),
+        ],
+        engine: EngineKind::Rom,
+        starts: 3,
+        iterations: 300,
+        sets: Vec::new(),
+    };
+    let cal = calibrate(&exp, &opts).unwrap();
+    // The data are the model's own, so χ² → 0 at the truth; Nelder–Mead
+    // stops when its simplex's χ² values agree to 1e-8, i.e. within about
+    // 1e-3 σ of the minimum in the Jacobian's metric. Allow 0.1 σ.
+    for (f, t) in cal.fitted.iter().zip([0.33, 0.05]) {
+        let sigma = f.sigma.expect("identifiable");
+        assert!((f.value - t).abs() <= 0.1 * sigma, "{}: {} vs {t} (σ {sigma})", f.key, f.value);
+        let [lo, hi] = f.interval.unwrap();
+        assert!(lo < t && t < hi);
+    }
+    assert!(cal.chi2 < 1e-4, "χ² {}", cal.chi2);
+    assert!(cal.directions.iter().all(|d| d.identifiable));
+}
+
+#[test]
+fn calibrate_flags_a_key_the_data_do_not_depend_on() {
+    // Coulomb friction makes the slide independent of the mass: fitting
+    // μ_k and the total mass leaves the mass unidentified.
+    let dir = tempfile::tempdir().unwrap();
+    let probe = synthetic(dir.path(), [0.0; 3]);
+    let truth = model(&probe, &["friction.mu_k=0.36"]);
+    let exp = synthetic(dir.path(), [truth[0], truth[1], truth[2]]);
+    let opts = CalibrationOptions {
+        fits: vec![
+            FitKey::parse("friction.mu_k=0.2:0.55").unwrap(),
+            FitKey::parse("tripod.total_mass=0.02:0.04").unwrap(),
+        ],
+        engine: EngineKind::Rom,
+        starts: 2,
+        iterations: 200,
+        sets: Vec::new(),
+    };
+    let cal = calibrate(&exp, &opts).unwrap();
+    let mass = &cal.fitted[1];
+    assert!(mass.sigma.is_none(), "the mass must be reported unidentifiable");
+    let weak = cal.directions.last().unwrap();
+    assert!(!weak.identifiable && weak.singular_value < 1e-6);
+    assert!(weak.combination[1].abs() > 0.99, "{:?}", weak.combination);
+    assert!((cal.fitted[0].value - 0.36).abs() <= 0.1 * cal.fitted[0].sigma.unwrap());
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn malformed_experiments_and_fit_keys_fail_naming_file_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = synthetic(dir.path(), [0.01; 3]);
+    let path = exp.path.to_str().unwrap().to_string();
+    // Unknown key.
+    let o = piezostep(&["calibrate", &path, "--fit", "friction.mu_q=0.1:0.5", "--no-3d"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("friction.mu_q"), "{}", stderr(&o));
+    // Not a number.
+    let o = piezostep(&["calibrate", &path, "--fit", "tripod.tip=0:1", "--no-3d"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("tripod.tip") && stderr(&o).contains("not a number"), "{}", stderr(&o));
+    // Bad bounds.
+    let o = piezostep(&["calibrate", &path, "--fit", "friction.mu_k=0.5:0.1", "--no-3d"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("KEY=LO:HI"), "{}", stderr(&o));
+    // A malformed experiment: a datum without sigma, an unknown field.
+    let bad = dir.path().join("bad.toml");
+    for (body, key) in [
+        (
+            "name = \"x\"\nscene = \"scene.toml\"\ninstrument = \"v\"\n[[point]]\nlabel = \"a\"\nmeasured = [{ quantity = \"mean_velocity\", value = 0.01 }]\n",
+            "point[0].measured[0]",
+        ),
+        (
+            "name = \"x\"\nscene = \"scene.toml\"\ninstrument = \"v\"\n[[point]]\nlabel = \"a\"\nmeasured = [{ quantity = \"mean_velocity\", value = 0.01, sigma = -1.0 }]\n",
+            "point[0].measured[0].sigma",
+        ),
+        (
+            "name = \"x\"\nscene = \"scene.toml\"\ninstrument = \"v\"\ncolour = 3\n[[point]]\nlabel = \"a\"\nmeasured = [{ quantity = \"mean_velocity\", value = 0.01, sigma = 1.0 }]\n",
+            "colour",
+        ),
+        (
+            "name = \"x\"\nscene = \"scene.toml\"\ninstrument = \"v\"\n[[point]]\nlabel = \"a\"\nmeasured = [{ quantity = \"speed\", value = 0.01, sigma = 1.0 }]\n",
+            "point[0].measured[0].quantity",
+        ),
+    ] {
+        std::fs::write(&bad, body).unwrap();
+        let o = piezostep(&["calibrate", bad.to_str().unwrap(), "--fit", "friction.mu_k=0.2:0.5", "--no-3d"]);
+        assert_eq!(o.status.code(), Some(2), "{body}");
+        let e = stderr(&o);
+        assert!(e.contains("bad.toml") && e.contains(key), "{key}: {e}");
+    }
+}
+
+#[test]
+fn calibrate_writes_a_scene_that_extends_the_base_with_the_fitted_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let probe = synthetic(dir.path(), [0.0; 3]);
+    let truth = model(&probe, &["friction.mu_k=0.31"]);
+    let exp = synthetic(dir.path(), [truth[0], truth[1], truth[2]]);
+    let out = dir.path().join("out");
+    let o = piezostep(&[
+        "calibrate",
+        exp.path.to_str().unwrap(),
+        "--fit",
+        "friction.mu_k=0.2:0.5",
+        "--iterations",
+        "100",
+        "--no-3d",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let calibrated = out.join("calibrated.toml");
+    // The calibrated scene reproduces the data it was fitted to.
+    let scene = piezostep::scene::load_scene(&calibrated, &[]).unwrap();
+    assert!((scene.friction.mu_k - 0.31).abs() < 1e-3, "{}", scene.friction.mu_k);
+    assert!(out.join("calibration.md").exists());
+}
