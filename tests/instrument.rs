@@ -108,12 +108,13 @@ fn the_lab_velocity_estimator_on_a_sine_has_its_exact_gain_and_lag() {
         let exact = (r * w * rustfft::num_complex::Complex::from_polar(1.0, w * k as f64 * h)).re;
         assert!((v[k] - exact).abs() < 1e-9 * w, "sample {k}: {} vs {exact}", v[k]);
     }
-    // What that means: unit gain to 2e-4, and a lag of half a sample plus
-    // the two stages' 2/ω_c (13.2 µs here) to 1 %.
+    // What that means: unit gain to 2e-4, and a lag of half a sample. The
+    // stages settle within one sample (e^{−ω_c h} = 3.5e-6), so their own
+    // lag 2/ω_c does not show at the sample instants: the estimator reads
+    // the last interval's difference quotient, centred h/2 back.
     assert!((r.norm() - 1.0).abs() < 2e-4, "gain {}", r.norm());
     let lag = -r.arg() / w;
-    let expected = h / 2.0 + 2.0 / wc;
-    assert!((lag - expected).abs() < 0.01 * expected, "lag {lag} vs {expected}");
+    assert!((lag - h / 2.0).abs() < 0.01 * h / 2.0, "lag {lag} vs {}", h / 2.0);
 }
 
 #[test]
@@ -174,7 +175,11 @@ fn the_sensor_saturates_outside_its_range() {
     assert!(m.saturated > 0);
     let top = s.y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
     let start = s.true_y[0];
-    assert!((top - (start + 25e-6)).abs() < 2e-9, "reading stops at the range's top");
+    // The sensor's top (50 µm) reads 10.06 V, past the ADC's +10 V: the
+    // chain stops at the ADC's last level, 49.70 µm, not at 50 µm.
+    let adc_top: f64 = (10.0 - 20.0 / 65536.0) / 2.012e5;
+    let expected = start + adc_top.min(50e-6) - 25e-6;
+    assert!((top - expected).abs() < 2e-9, "reading stops at {top}, expected {expected}");
 }
 
 #[test]

@@ -70,7 +70,7 @@ fn ramp_calibration_gives_mu_k_with_an_interval_and_the_3d_block_follows_the_vid
 }
 
 #[test]
-fn the_lab_pipeline_drives_the_stacks_past_the_amplifiers_limit() {
+fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
     // MODEL §7B: 0…3 µm at 0.1153 µm/V needs 26 V at the stacks, and the
     // amplifier's output stops at 20 V. The lab's inverse asks for that
     // (plus the 500 Hz dynamics, +1.5 %), so the played input is clipped.
@@ -95,7 +95,7 @@ fn the_lab_pipeline_drives_the_stacks_past_the_amplifiers_limit() {
             .fold(0.0, f64::max);
         assert!(diff > 1e-3 && diff < 0.2 * (hi - lo), "period-to-period {diff} V");
     }
-    assert_eq!(s.imperfections.amplifier_limit, Some([-20.0, 20.0]));
+    assert!(s.imperfections.amplifier_limit.is_none(), "see stage_rig.toml");
 }
 
 #[test]

@@ -121,7 +121,7 @@ fn run_until_steady(
         let t0 = done as f64 * period;
         let v0 = tr.state(t0).v;
         let more = device.simulate(t0, next as f64 * period, v0, Some(&tr))?;
-        tr.segments.extend(more.segments);
+        tr.append(more);
         done = next;
     }
 }

@@ -72,18 +72,21 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
     };
     let spinner = super::spinner(args.quiet || args.json, "calibrating");
     let cal = calibrate(&exp, &opts)?;
-    let rerun = if engine == EngineKind::Rom && !args.no_3d {
-        spinner.set_message("fitted point in 3-D");
-        Some(rerun_in_3d(&exp, &opts, &cal)?)
-    } else {
-        None
-    };
-    spinner.finish_and_clear();
     let dir = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/calibrate").join(&exp.file.name));
-    let mut written = write_calibration(&exp, &cal, &dir, rerun.as_deref())?;
+    // Written before the 3-D re-run, so a failure there keeps the fit.
+    let mut written = write_calibration(&exp, &cal, &dir, None)?;
+    let rerun = if engine == EngineKind::Rom && !args.no_3d {
+        spinner.set_message("fitted point in 3-D");
+        let r = rerun_in_3d(&exp, &opts, &cal)?;
+        written = write_calibration(&exp, &cal, &dir, Some(&r))?;
+        Some(r)
+    } else {
+        None
+    };
+    spinner.finish_and_clear();
     if let Some(file) = &args.write_scene {
         let parent = file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
         std::fs::write(file, calibrated_scene(&exp, &cal, parent)?)?;
@@ -137,8 +140,8 @@ fn rerun_in_3d(
     opts: &CalibrationOptions,
     cal: &crate::study::calibrate::Calibration,
 ) -> Result<Vec<(String, f64, f64)>, Failure> {
-    let mut sets = opts.sets.clone();
-    sets.extend(cal.fitted.iter().map(|f| format!("{}={:e}", f.key, f.value)));
+    let values: Vec<f64> = cal.fitted.iter().map(|f| f.value).collect();
+    let sets = crate::study::calibrate::fitted_sets(exp, opts, &values)?;
     let d3 = predict(exp, EngineKind::ThreeD, &exp.scene_path, &sets, &|_| {}, Readings::Instrument)?;
     let values: Vec<f64> = d3.into_iter().flat_map(|p| p.values).collect();
     Ok(cal

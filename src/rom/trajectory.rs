@@ -100,6 +100,22 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
+    /// Append `later` (a continuation simulated from this trajectory's end,
+    /// whose body position restarts at 0), moving its positions onto this
+    /// one's so that `y` stays continuous.
+    pub fn append(&mut self, mut later: Trajectory) {
+        let dy = self.state(self.t_end()).y;
+        for seg in &mut later.segments {
+            seg.y0 += dy;
+            if let Motion::Integrated(step) = &mut seg.motion {
+                for end in &mut step.body {
+                    end.y += dy;
+                }
+            }
+        }
+        self.segments.extend(later.segments);
+    }
+
     /// Start time, s.
     pub fn t_start(&self) -> f64 {
         self.segments.first().map_or(0.0, |s| s.t0)

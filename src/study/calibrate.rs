@@ -178,6 +178,7 @@ impl Problem<'_> {
         sets
     }
 
+
     /// Weighted residuals at `u` (clamped into the box).
     fn residuals(&self, u: &[f64], readings: Readings) -> Result<Vec<f64>, JobError> {
         self.evaluations
@@ -366,6 +367,24 @@ pub fn calibrate(exp: &Experiment, opts: &CalibrationOptions) -> Result<Calibrat
             .load(std::sync::atomic::Ordering::Relaxed),
         wall_time: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The `--set` arguments that put `values` (one per fitted key) into the
+/// experiment's scene (array elements carry the rest of their array).
+pub fn fitted_sets(exp: &Experiment, opts: &CalibrationOptions, values: &[f64]) -> Result<Vec<String>, JobError> {
+    let arrays = array_templates(exp, opts)?;
+    let mut sets = opts.sets.clone();
+    for ((f, x), array) in opts.fits.iter().zip(values).zip(&arrays) {
+        sets.push(match array {
+            Some((name, values, i)) => {
+                let mut values = values.clone();
+                values[*i] = toml::Value::Float(*x);
+                format!("{name}={}", toml::Value::Array(values))
+            }
+            None => format!("{}={x:e}", f.key),
+        });
+    }
+    Ok(sets)
 }
 
 /// The scene's arrays behind fitted elements `name[i]`.

@@ -73,15 +73,23 @@ impl Variant {
 
 fn edit(variant: Variant) -> impl Fn(&mut Scene) + Sync {
     move |s: &mut Scene| match variant {
-        Variant::KinematicRom => match s.device {
-            DeviceKind::Tripod => s.tripod.tip = TipMode::Kinematic,
-            DeviceKind::Stage => {
-                s.stage.tip = TipMode::Kinematic;
-                if let Some(e) = &mut s.engine {
-                    e.tips = None;
+        Variant::KinematicRom => {
+            match s.device {
+                DeviceKind::Tripod => s.tripod.tip = TipMode::Kinematic,
+                DeviceKind::Stage => {
+                    s.stage.tip = TipMode::Kinematic;
+                    if let Some(e) = &mut s.engine {
+                        e.tips = None;
+                    }
                 }
             }
-        },
+            // Tips on the waveform have no voltage gain, frequency or
+            // amplifier; the timing error stays.
+            let m = &mut s.imperfections;
+            m.gain = [1.0; 2];
+            m.omega_scale = [1.0; 2];
+            m.amplifier_limit = None;
+        }
         Variant::VoltageRomEqualMu => s.friction.mu_s = s.friction.mu_k,
         _ => {}
     }
