@@ -13,8 +13,10 @@ use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
 use std::path::Path;
 
 fn experiment() -> Experiment {
-    Experiment::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/tripod_velocity.toml"))
-        .expect("shipped experiment loads")
+    Experiment::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/tripod_velocity.toml"),
+    )
+    .expect("shipped experiment loads")
 }
 
 fn bench(c: &mut Criterion) {
@@ -22,7 +24,17 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("calibrate");
     group.sample_size(10);
     group.bench_function("one evaluation (3 amplitudes)", |b| {
-        b.iter(|| predict(&exp, EngineKind::Rom, &exp.scene_path, &[], &|_| {}, Readings::Expected).unwrap())
+        b.iter(|| {
+            predict(
+                &exp,
+                EngineKind::Rom,
+                &exp.scene_path,
+                &[],
+                &|_| {},
+                Readings::Expected,
+            )
+            .unwrap()
+        })
     });
     let opts = CalibrationOptions {
         fits: [
@@ -37,6 +49,7 @@ fn bench(c: &mut Criterion) {
         starts: 4,
         iterations: 60,
         sets: Vec::new(),
+        jacobian_step: 1e-3,
     };
     group.bench_function("calibrate 3 keys, 4 starts", |b| {
         b.iter(|| calibrate(&exp, &opts).unwrap())

@@ -37,11 +37,18 @@ fn synthetic(dir: &Path, data: [f64; 3]) -> Experiment {
 
 fn model(exp: &Experiment, sets: &[&str]) -> Vec<f64> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    predict(exp, EngineKind::Rom, &exp.scene_path, &sets, &|_| {}, Readings::Instrument)
-        .unwrap()
-        .into_iter()
-        .flat_map(|p| p.values)
-        .collect()
+    predict(
+        exp,
+        EngineKind::Rom,
+        &exp.scene_path,
+        &sets,
+        &|_| {},
+        Readings::Instrument,
+    )
+    .unwrap()
+    .into_iter()
+    .flat_map(|p| p.values)
+    .collect()
 }
 
 #[test]
@@ -60,6 +67,7 @@ fn calibrate_recovers_the_parameters_that_made_the_data() {
         starts: 3,
         iterations: 300,
         sets: Vec::new(),
+        jacobian_step: 1e-3,
     };
     let cal = calibrate(&exp, &opts).unwrap();
     // The data are the model's own, so χ² → 0 at the truth; Nelder–Mead
@@ -67,7 +75,12 @@ fn calibrate_recovers_the_parameters_that_made_the_data() {
     // 1e-3 σ of the minimum in the Jacobian's metric. Allow 0.1 σ.
     for (f, t) in cal.fitted.iter().zip([0.33, 0.05]) {
         let sigma = f.sigma.expect("identifiable");
-        assert!((f.value - t).abs() <= 0.1 * sigma, "{}: {} vs {t} (σ {sigma})", f.key, f.value);
+        assert!(
+            (f.value - t).abs() <= 0.1 * sigma,
+            "{}: {} vs {t} (σ {sigma})",
+            f.key,
+            f.value
+        );
         let [lo, hi] = f.interval.unwrap();
         assert!(lo < t && t < hi);
     }
@@ -92,10 +105,14 @@ fn calibrate_flags_a_key_the_data_do_not_depend_on() {
         starts: 2,
         iterations: 200,
         sets: Vec::new(),
+        jacobian_step: 1e-3,
     };
     let cal = calibrate(&exp, &opts).unwrap();
     let mass = &cal.fitted[1];
-    assert!(mass.sigma.is_none(), "the mass must be reported unidentifiable");
+    assert!(
+        mass.sigma.is_none(),
+        "the mass must be reported unidentifiable"
+    );
     let weak = cal.directions.last().unwrap();
     assert!(!weak.identifiable && weak.singular_value < 1e-6);
     assert!(weak.combination[1].abs() > 0.99, "{:?}", weak.combination);
@@ -112,15 +129,31 @@ fn malformed_experiments_and_fit_keys_fail_naming_file_and_key() {
     let exp = synthetic(dir.path(), [0.01; 3]);
     let path = exp.path.to_str().unwrap().to_string();
     // Unknown key.
-    let o = piezostep(&["calibrate", &path, "--fit", "friction.mu_q=0.1:0.5", "--no-3d"]);
+    let o = piezostep(&[
+        "calibrate",
+        &path,
+        "--fit",
+        "friction.mu_q=0.1:0.5",
+        "--no-3d",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("friction.mu_q"), "{}", stderr(&o));
     // Not a number.
     let o = piezostep(&["calibrate", &path, "--fit", "tripod.tip=0:1", "--no-3d"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("tripod.tip") && stderr(&o).contains("not a number"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("tripod.tip") && stderr(&o).contains("not a number"),
+        "{}",
+        stderr(&o)
+    );
     // Bad bounds.
-    let o = piezostep(&["calibrate", &path, "--fit", "friction.mu_k=0.5:0.1", "--no-3d"]);
+    let o = piezostep(&[
+        "calibrate",
+        &path,
+        "--fit",
+        "friction.mu_k=0.5:0.1",
+        "--no-3d",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("KEY=LO:HI"), "{}", stderr(&o));
     // A malformed experiment: a datum without sigma, an unknown field.
@@ -174,6 +207,10 @@ fn calibrate_writes_a_scene_that_extends_the_base_with_the_fitted_values() {
     let calibrated = out.join("calibrated.toml");
     // The calibrated scene reproduces the data it was fitted to.
     let scene = piezostep::scene::load_scene(&calibrated, &[]).unwrap();
-    assert!((scene.friction.mu_k - 0.31).abs() < 1e-3, "{}", scene.friction.mu_k);
+    assert!(
+        (scene.friction.mu_k - 0.31).abs() < 1e-3,
+        "{}",
+        scene.friction.mu_k
+    );
     assert!(out.join("calibration.md").exists());
 }

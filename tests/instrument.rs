@@ -40,11 +40,17 @@ fn butterworth_matches_the_analytic_magnitude_of_every_order() {
     for order in 1..=7 {
         let b = Butterworth::low_pass(order, 5e3, 50e3);
         // −3 dB exactly at the cut-off (pre-warped bilinear design).
-        assert!((b.magnitude(5e3) - 0.5f64.sqrt()).abs() < 1e-12, "order {order}");
+        assert!(
+            (b.magnitude(5e3) - 0.5f64.sqrt()).abs() < 1e-12,
+            "order {order}"
+        );
         for k in 1..100 {
             let f = 24.9e3 * k as f64 / 100.0;
             let (m, a) = (b.magnitude(f), b.analytic_magnitude(f));
-            assert!((m - a).abs() < 1e-10 * a.max(1e-6), "order {order}, {f} Hz: {m} vs {a}");
+            assert!(
+                (m - a).abs() < 1e-10 * a.max(1e-6),
+                "order {order}, {f} Hz: {m} vs {a}"
+            );
         }
     }
 }
@@ -78,7 +84,10 @@ fn filtering_a_sine_gives_the_designed_gain_causally_and_squared_with_zero_phase
     let (a, _) = sine_fit(&t[mid.clone()], &causal[mid.clone()], w);
     assert!((a - b.magnitude(f)).abs() < 1e-6, "causal gain {a}");
     let (a2, phase) = sine_fit(&t[mid.clone()], &zero[mid], w);
-    assert!((a2 - b.magnitude(f).powi(2)).abs() < 1e-6, "zero-phase gain {a2}");
+    assert!(
+        (a2 - b.magnitude(f).powi(2)).abs() < 1e-6,
+        "zero-phase gain {a2}"
+    );
     assert!(phase.abs() < 1e-6, "zero-phase filter phase {phase}");
 }
 
@@ -106,7 +115,11 @@ fn the_lab_velocity_estimator_on_a_sine_has_its_exact_gain_and_lag() {
     for k in 10..n {
         // sin(ωt) = Re(−i e^{iωt}): v_k = Re(R · iω · (−i) e^{iωt_k}).
         let exact = (r * w * rustfft::num_complex::Complex::from_polar(1.0, w * k as f64 * h)).re;
-        assert!((v[k] - exact).abs() < 1e-9 * w, "sample {k}: {} vs {exact}", v[k]);
+        assert!(
+            (v[k] - exact).abs() < 1e-9 * w,
+            "sample {k}: {} vs {exact}",
+            v[k]
+        );
     }
     // What that means: unit gain to 2e-4, and a lag of half a sample. The
     // stages settle within one sample (e^{−ω_c h} = 3.5e-6), so their own
@@ -114,7 +127,11 @@ fn the_lab_velocity_estimator_on_a_sine_has_its_exact_gain_and_lag() {
     // the last interval's difference quotient, centred h/2 back.
     assert!((r.norm() - 1.0).abs() < 2e-4, "gain {}", r.norm());
     let lag = -r.arg() / w;
-    assert!((lag - h / 2.0).abs() < 0.01 * h / 2.0, "lag {lag} vs {}", h / 2.0);
+    assert!(
+        (lag - h / 2.0).abs() < 0.01 * h / 2.0,
+        "lag {lag} vs {}",
+        h / 2.0
+    );
 }
 
 #[test]
@@ -158,11 +175,19 @@ fn measured_outputs_are_deterministic_for_a_seed() {
     assert_ne!(a.1.y, c.1.y);
     // Noise of 2 nm RMS: the measured position scatters by that around the
     // truth (ADC step 1.5 nm adds 0.44 nm RMS): 2.05 nm within 10 %.
-    let rms = (a.1.y.iter().zip(&a.1.true_y).map(|(m, t)| (m - t).powi(2)).sum::<f64>()
-        / a.1.y.len() as f64)
-        .sqrt();
+    let rms =
+        (a.1.y
+            .iter()
+            .zip(&a.1.true_y)
+            .map(|(m, t)| (m - t).powi(2))
+            .sum::<f64>()
+            / a.1.y.len() as f64)
+            .sqrt();
     let expected = (4e-18f64 + (20.0 / 65536.0 / 2.012e5f64).powi(2) / 12.0).sqrt();
-    assert!((rms - expected).abs() < 0.1 * expected, "rms {rms} vs {expected}");
+    assert!(
+        (rms - expected).abs() < 0.1 * expected,
+        "rms {rms} vs {expected}"
+    );
 }
 
 #[test]
@@ -179,7 +204,10 @@ fn the_sensor_saturates_outside_its_range() {
     // chain stops at the ADC's last level, 49.70 µm, not at 50 µm.
     let adc_top: f64 = (10.0 - 20.0 / 65536.0) / 2.012e5;
     let expected = start + adc_top.min(50e-6) - 25e-6;
-    assert!((top - expected).abs() < 2e-9, "reading stops at {top}, expected {expected}");
+    assert!(
+        (top - expected).abs() < 2e-9,
+        "reading stops at {top}, expected {expected}"
+    );
 }
 
 #[test]

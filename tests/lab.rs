@@ -11,8 +11,12 @@ use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
 use std::path::Path;
 
 fn experiment(name: &str) -> Experiment {
-    Experiment::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments").join(name))
-        .expect("shipped experiment loads")
+    Experiment::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("experiments")
+            .join(name),
+    )
+    .expect("shipped experiment loads")
 }
 
 /// MODEL §7A's own estimate: the least-squares parabola z = z₀ + v₀t + ½at²
@@ -20,7 +24,10 @@ fn experiment(name: &str) -> Experiment {
 fn parabola_mu_k(t: &[f64], z: &[f64], tilt: f64) -> f64 {
     let m = nalgebra::DMatrix::from_fn(t.len(), 3, |i, j| [1.0, t[i], 0.5 * t[i] * t[i]][j]);
     let b = nalgebra::DVector::from_column_slice(z);
-    let c = (m.transpose() * &m).lu().solve(&(m.transpose() * b)).unwrap();
+    let c = (m.transpose() * &m)
+        .lu()
+        .solve(&(m.transpose() * b))
+        .unwrap();
     piezostep::rom::release::Release::kinetic_coefficient(tilt, c[2])
 }
 
@@ -40,6 +47,7 @@ fn ramp_calibration_gives_mu_k_with_an_interval_and_the_3d_block_follows_the_vid
         starts: 3,
         iterations: 200,
         sets: Vec::new(),
+        jacobian_step: 1e-3,
     };
     let cal = calibrate(&exp, &opts).unwrap();
     let mu = &cal.fitted[0];
@@ -51,12 +59,20 @@ fn ramp_calibration_gives_mu_k_with_an_interval_and_the_3d_block_follows_the_vid
     // time) where the free parabola has its own v₀: the two estimates may
     // differ by their scatter. The interval is ±2 σ ≈ ±0.004; allow the
     // difference half of it and require the interval to hold the parabola's.
-    assert!((mu.value - reference).abs() < 0.002, "{} vs parabola {reference}", mu.value);
+    assert!(
+        (mu.value - reference).abs() < 0.002,
+        "{} vs parabola {reference}",
+        mu.value
+    );
     assert!(lo < reference && reference < hi);
     assert!(hi - lo < 0.02, "interval [{lo}, {hi}]");
     // The filmed positions are read to 1 mm and scatter 0.74 mm RMS about
     // the best parabola (MODEL §7A): the fit must do as well, RMS ≤ 1 mm.
-    let rms = (cal.residuals.iter().map(|r| (r.model - r.measured).powi(2)).sum::<f64>()
+    let rms = (cal
+        .residuals
+        .iter()
+        .map(|r| (r.model - r.measured).powi(2))
+        .sum::<f64>()
         / cal.residuals.len() as f64)
         .sqrt();
     assert!(rms < 1e-3, "ROM RMS {rms}");
@@ -64,8 +80,23 @@ fn ramp_calibration_gives_mu_k_with_an_interval_and_the_3d_block_follows_the_vid
     // calibrated scene, read by the same camera: within the video's
     // resolution in RMS (MODEL §7A).
     let calibrated = exp.calibrated_path.clone().unwrap();
-    let d3 = predict(&exp, EngineKind::ThreeD, &calibrated, &[], &|_| {}, Readings::Instrument).unwrap();
-    let rms3 = (d3[0].values.iter().zip(&z).map(|(m, d)| (m - d).powi(2)).sum::<f64>() / z.len() as f64).sqrt();
+    let d3 = predict(
+        &exp,
+        EngineKind::ThreeD,
+        &calibrated,
+        &[],
+        &|_| {},
+        Readings::Instrument,
+    )
+    .unwrap();
+    let rms3 = (d3[0]
+        .values
+        .iter()
+        .zip(&z)
+        .map(|(m, d)| (m - d).powi(2))
+        .sum::<f64>()
+        / z.len() as f64)
+        .sqrt();
     assert!(rms3 < 1e-3, "3-D RMS {rms3}");
 }
 
@@ -78,13 +109,18 @@ fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
     let path = common::scene_path("lab/stage_rig.toml");
     let plan = piezostep::job::voltage::plan_inputs(&s, &path, s.stage.input).unwrap();
     for input in &plan.inputs {
-        let piezostep::rom::tip::VoltageInput::Sampled(v) = input else { panic!("sampled") };
+        let piezostep::rom::tip::VoltageInput::Sampled(v) = input else {
+            panic!("sampled")
+        };
         // One loop of periods 90–120 at 200 kHz.
         assert_eq!(v.values.len(), 30 * 400);
         assert!((v.period - 30.0 * 2e-3).abs() < 1e-15);
         let (lo, hi) = v.range();
         let stroke_volts = 3e-6 / s.stage.stack.dc_gain;
-        assert!(hi > 0.95 * stroke_volts && hi < 1.1 * stroke_volts, "max {hi} V vs {stroke_volts}");
+        assert!(
+            hi > 0.95 * stroke_volts && hi < 1.1 * stroke_volts,
+            "max {hi} V vs {stroke_volts}"
+        );
         assert!(lo > -1.0, "the offset trajectory stays above 0 V: {lo}");
         // The nearest-neighbour resampling of a grid that is not a whole
         // number of points per period: consecutive periods differ, by
@@ -93,9 +129,15 @@ fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
         let diff = (0..n * 29)
             .map(|k| (v.values[k + n] - v.values[k]).abs())
             .fold(0.0, f64::max);
-        assert!(diff > 1e-3 && diff < 0.2 * (hi - lo), "period-to-period {diff} V");
+        assert!(
+            diff > 1e-3 && diff < 0.2 * (hi - lo),
+            "period-to-period {diff} V"
+        );
     }
-    assert!(s.imperfections.amplifier_limit.is_none(), "see stage_rig.toml");
+    assert!(
+        s.imperfections.amplifier_limit.is_none(),
+        "see stage_rig.toml"
+    );
 }
 
 #[test]
@@ -123,13 +165,18 @@ fn a_stack_gain_mismatch_reaches_the_plant_and_not_the_design() {
     let path = common::scene_path("stage_voltage.toml");
     let nominal = scene("stage_voltage.toml", &[]);
     let weak = scene("stage_voltage.toml", &["imperfections.gain=[1.0, 0.9]"]);
-    let plan_n = piezostep::job::voltage::plan_inputs(&nominal, &path, nominal.stage.input).unwrap();
+    let plan_n =
+        piezostep::job::voltage::plan_inputs(&nominal, &path, nominal.stage.input).unwrap();
     let plan_w = piezostep::job::voltage::plan_inputs(&weak, &path, weak.stage.input).unwrap();
     let volts = |p: &piezostep::job::voltage::ScenePlan| match &p.inputs[1] {
         piezostep::rom::tip::VoltageInput::Sampled(s) => s.values.clone(),
         _ => panic!("sampled"),
     };
-    assert_eq!(volts(&plan_n), volts(&plan_w), "the design must not see the mismatch");
+    assert_eq!(
+        volts(&plan_n),
+        volts(&plan_w),
+        "the design must not see the mismatch"
+    );
     let plant = piezostep::job::actual_plant(&weak);
     let k = piezostep::job::voltage::stack_model(&plant, 1);
     let k0 = piezostep::job::voltage::stack_model(&nominal, 1);
@@ -165,8 +212,48 @@ fn measured_outputs_of_a_scene_are_deterministic_and_reach_the_json() {
     // the estimator (backward difference over 20 µs: σ_v = √2 · 2 nm/20 µs
     // ≈ 0.14 mm/s) shows a p2p of several σ_v over 3 000 samples.
     let p2p = m["p2p_velocity"].as_f64().unwrap();
-    assert!(p2p > 4.0 * 0.14e-3 && p2p < 12.0 * 0.14e-3, "measured p2p {p2p}");
+    assert!(
+        p2p > 4.0 * 0.14e-3 && p2p < 12.0 * 0.14e-3,
+        "measured p2p {p2p}"
+    );
     let mean = m["mean_velocity"].as_f64().unwrap();
     let truth = j["mean_velocity"].as_f64().unwrap();
-    assert!((mean - truth).abs() < 0.02 * truth.abs(), "{mean} vs {truth}");
+    assert!(
+        (mean - truth).abs() < 0.02 * truth.abs(),
+        "{mean} vs {truth}"
+    );
+}
+
+#[test]
+fn the_calibrated_tripod_prints_its_measured_velocity_for_any_amplitude() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = common::scene_path("lab/tripod.toml");
+    let o = piezostep(&[
+        "rom",
+        scene.to_str().unwrap(),
+        "--set",
+        "drive.amplitude=150e-6",
+        "--json",
+        "--no-rrd",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = &j["measured"];
+    assert_eq!(m["chain"], "video");
+    // The camera times 50 mm read to 1 mm: the measured mean is the true
+    // one within one reading (two roundings of ½ mm) plus the motion's
+    // detrended p2p over the record's length.
+    let (measured, truth) = (
+        m["mean_velocity"].as_f64().unwrap(),
+        j["mean_velocity"].as_f64().unwrap(),
+    );
+    let time = m["record_time"].as_f64().unwrap();
+    assert!(truth > 0.0);
+    let wobble = j["p2p_position"].as_f64().unwrap();
+    assert!(
+        (measured - truth).abs() <= (1e-3 + wobble) / time,
+        "{measured} vs {truth} over {time} s"
+    );
 }

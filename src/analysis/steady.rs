@@ -53,9 +53,21 @@ pub fn from_rest(
     let period = device.period() * loops as f64;
     let samples = samples * loops;
     let max_cycles = (max_cycles / loops).max(3);
-    let trajectory = run_until_steady(device, max_cycles, period, |tr, k| {
-        cycle_distance(tr, (k - 2) as f64 * period, (k - 1) as f64 * period, period, samples)
-    }, tolerance)?;
+    let trajectory = run_until_steady(
+        device,
+        max_cycles,
+        period,
+        |tr, k| {
+            cycle_distance(
+                tr,
+                (k - 2) as f64 * period,
+                (k - 1) as f64 * period,
+                period,
+                samples,
+            )
+        },
+        tolerance,
+    )?;
     let (lo, hi) = device.system().tip_velocity_range();
     let scale = (hi - lo).max(f64::MIN_POSITIVE);
     let mut steady = (max_cycles, false);

@@ -4,7 +4,9 @@
 use super::Failure;
 use crate::experiment::{EngineKind, Experiment};
 use crate::job::lab::{predict, Readings};
-use crate::study::calibrate::{calibrate, calibrated_scene, write_calibration, CalibrationOptions, FitKey};
+use crate::study::calibrate::{
+    calibrate, calibrated_scene, write_calibration, CalibrationOptions, FitKey,
+};
 use std::path::PathBuf;
 
 /// `calibrate` options.
@@ -24,6 +26,10 @@ pub struct CalibrateArgs {
     /// Nelder–Mead iterations per start.
     #[arg(long, default_value_t = 60)]
     pub iterations: u64,
+    /// Central-difference step of the Jacobian, as a fraction of each key's
+    /// box (take ~0.02 for quantised outputs such as a measured p2p).
+    #[arg(long, default_value_t = 1e-3)]
+    pub jacobian_step: f64,
     /// Override a scene value at every point (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -63,12 +69,22 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|message| Failure { code: 2, message })?;
     let engine = args.engine.unwrap_or(exp.file.engine);
+    if !(args.jacobian_step > 0.0 && args.jacobian_step <= 0.25) {
+        return Err(Failure {
+            code: 2,
+            message: format!(
+                "--jacobian-step {}: a fraction of the box in (0, 0.25]",
+                args.jacobian_step
+            ),
+        });
+    }
     let opts = CalibrationOptions {
         fits,
         engine,
         starts: args.starts,
         iterations: args.iterations,
         sets: args.sets.clone(),
+        jacobian_step: args.jacobian_step,
     };
     let spinner = super::spinner(args.quiet || args.json, "calibrating");
     let cal = calibrate(&exp, &opts)?;
@@ -88,7 +104,10 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
     };
     spinner.finish_and_clear();
     if let Some(file) = &args.write_scene {
-        let parent = file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        let parent = file
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new("."));
         std::fs::write(file, calibrated_scene(&exp, &cal, parent)?)?;
         written.push(file.clone());
     }
@@ -109,7 +128,12 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         let ci = f.interval.map_or("not identifiable".into(), |[a, b]| {
             format!("95 % [{a:.5e}, {b:.5e}]")
         });
-        println!("  {:<34} {:.6e}  {ci}{}", f.key, f.value, if f.at_bound { "  AT A BOUND" } else { "" });
+        println!(
+            "  {:<34} {:.6e}  {ci}{}",
+            f.key,
+            f.value,
+            if f.at_bound { "  AT A BOUND" } else { "" }
+        );
     }
     println!("  χ² = {:.3} for {} dof", cal.chi2, cal.dof);
     let worst = cal
@@ -119,14 +143,20 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         .fold(0.0, f64::max);
     println!("  largest |residual| {worst:.2} σ");
     for d in cal.directions.iter().filter(|d| !d.identifiable) {
-        println!("  not identifiable: singular value {:.3e} along {:?}", d.singular_value, d.combination);
+        println!(
+            "  not identifiable: singular value {:.3e} along {:?}",
+            d.singular_value, d.combination
+        );
     }
     if let Some(r) = &rerun {
         let worst = r
             .iter()
             .map(|(_, a, b)| ((b - a) / a.abs().max(f64::MIN_POSITIVE)).abs())
             .fold(0.0, f64::max);
-        println!("  fitted point in 3-D: largest relative difference from the ROM {:.2} %", 100.0 * worst);
+        println!(
+            "  fitted point in 3-D: largest relative difference from the ROM {:.2} %",
+            100.0 * worst
+        );
     }
     for p in &written {
         println!("  wrote {}", p.display());
@@ -142,7 +172,14 @@ fn rerun_in_3d(
 ) -> Result<Vec<(String, f64, f64)>, Failure> {
     let values: Vec<f64> = cal.fitted.iter().map(|f| f.value).collect();
     let sets = crate::study::calibrate::fitted_sets(exp, opts, &values)?;
-    let d3 = predict(exp, EngineKind::ThreeD, &exp.scene_path, &sets, &|_| {}, Readings::Instrument)?;
+    let d3 = predict(
+        exp,
+        EngineKind::ThreeD,
+        &exp.scene_path,
+        &sets,
+        &|_| {},
+        Readings::Instrument,
+    )?;
     let values: Vec<f64> = d3.into_iter().flat_map(|p| p.values).collect();
     Ok(cal
         .residuals

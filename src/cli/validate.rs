@@ -29,7 +29,9 @@ pub(super) fn run(args: &ValidateArgs) -> Result<(), Failure> {
         let mut found: Vec<PathBuf> = std::fs::read_dir("experiments")
             .map_err(|e| Failure {
                 code: 2,
-                message: format!("experiments/: {e} (run from the repository root or name the experiment files)"),
+                message: format!(
+                    "experiments/: {e} (run from the repository root or name the experiment files)"
+                ),
             })?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|x| x == "toml"))

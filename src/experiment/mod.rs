@@ -265,7 +265,12 @@ impl Experiment {
         let mut out = Vec::new();
         for (i, p) in self.file.points.iter().enumerate() {
             for d in &p.measured {
-                out.push((i, format!("{} {}", p.label, d.quantity.name()), d.value, d.sigma));
+                out.push((
+                    i,
+                    format!("{} {}", p.label, d.quantity.name()),
+                    d.value,
+                    d.sigma,
+                ));
             }
             if let (Some(spec), Some((t, y))) = (&p.series, &self.series[i]) {
                 for (tk, yk) in t.iter().zip(y) {
@@ -306,7 +311,10 @@ fn check_point(p: &Point, i: usize, procedure: Procedure) -> Result<(), (String,
     }
     for (j, d) in p.measured.iter().enumerate() {
         if !d.value.is_finite() {
-            return Err((format!("point[{i}].measured[{j}].value"), "a finite number (SI)".into()));
+            return Err((
+                format!("point[{i}].measured[{j}].value"),
+                "a finite number (SI)".into(),
+            ));
         }
         if !(d.sigma.is_finite() && d.sigma > 0.0) {
             return Err((
@@ -323,7 +331,10 @@ fn check_point(p: &Point, i: usize, procedure: Procedure) -> Result<(), (String,
     }
     if let Some(s) = &p.series {
         if !(s.sigma.is_finite() && s.sigma > 0.0) {
-            return Err((format!("point[{i}].series.sigma"), "a finite uncertainty > 0 m".into()));
+            return Err((
+                format!("point[{i}].series.sigma"),
+                "a finite uncertainty > 0 m".into(),
+            ));
         }
         if procedure != Procedure::Release {
             return Err((
@@ -347,13 +358,16 @@ fn read_series(path: &Path, spec: &SeriesSpec) -> Result<(Vec<f64>, Vec<f64>), S
     let mut reader = csv::Reader::from_reader(body.as_bytes());
     let headers = reader.headers().map_err(|e| e.to_string())?.clone();
     let col = |name: &str| {
-        headers.iter().position(|h| h.trim() == name).ok_or_else(|| {
-            format!(
-                "{}: no column '{name}' (columns: {})",
-                path.display(),
-                headers.iter().collect::<Vec<_>>().join(", ")
-            )
-        })
+        headers
+            .iter()
+            .position(|h| h.trim() == name)
+            .ok_or_else(|| {
+                format!(
+                    "{}: no column '{name}' (columns: {})",
+                    path.display(),
+                    headers.iter().collect::<Vec<_>>().join(", ")
+                )
+            })
     };
     let (ct, cy) = (col(&spec.time)?, col(&spec.value)?);
     let (mut t, mut y) = (Vec::new(), Vec::new());

@@ -69,7 +69,10 @@ impl Butterworth {
         self.sections
             .iter()
             .map(|s| {
-                let num = (s.b[0] + s.b[1] * c1 + s.b[2] * c2, -s.b[1] * s1 - s.b[2] * s2);
+                let num = (
+                    s.b[0] + s.b[1] * c1 + s.b[2] * c2,
+                    -s.b[1] * s1 - s.b[2] * s2,
+                );
                 let den = (1.0 + s.a[0] * c1 + s.a[1] * c2, -s.a[0] * s1 - s.a[1] * s2);
                 (num.0.hypot(num.1)) / den.0.hypot(den.1)
             })

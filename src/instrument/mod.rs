@@ -157,11 +157,16 @@ impl Instrument {
                     "either video tracking or a sensor + ADC chain, not both",
                 )
             }
-            (None, None) => return bad("adc", "an [instrument.adc] section (or [instrument.video])"),
+            (None, None) => {
+                return bad("adc", "an [instrument.adc] section (or [instrument.video])")
+            }
             (None, Some(adc)) => adc.check()?,
         }
         let Some(sensor) = &self.sensor else {
-            return bad("sensor", "an [instrument.sensor] section with the sensor's gain (V/m)");
+            return bad(
+                "sensor",
+                "an [instrument.sensor] section with the sensor's gain (V/m)",
+            );
         };
         sensor.check()?;
         if self.record_periods == 0 {
@@ -178,7 +183,10 @@ impl Instrument {
             if !(f.cutoff > 0.0 && f.cutoff < 0.5 * rate) {
                 return bad(
                     &format!("filters[{i}].cutoff"),
-                    &format!("a frequency between 0 and half the ADC rate ({} Hz)", 0.5 * rate),
+                    &format!(
+                        "a frequency between 0 and half the ADC rate ({} Hz)",
+                        0.5 * rate
+                    ),
                 );
             }
         }
@@ -223,9 +231,7 @@ impl Instrument {
             };
         }
         let v = match &self.velocity {
-            Some(VelocitySpec::Lowpass { cutoff }) => {
-                estimator::low_pass_velocity(&y, h, *cutoff)
-            }
+            Some(VelocitySpec::Lowpass { cutoff }) => estimator::low_pass_velocity(&y, h, *cutoff),
             Some(VelocitySpec::Central) => estimator::difference_velocity(&y, h, true),
             Some(VelocitySpec::Backward) | None => estimator::difference_velocity(&y, h, false),
         };
@@ -266,7 +272,10 @@ impl Instrument {
 }
 
 fn saturated_in(flags: &[bool], warm: usize) -> usize {
-    flags[warm.min(flags.len())..].iter().filter(|&&s| s).count()
+    flags[warm.min(flags.len())..]
+        .iter()
+        .filter(|&&s| s)
+        .count()
 }
 
 /// Smallest and largest value.

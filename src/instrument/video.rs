@@ -42,7 +42,10 @@ impl Video {
             return bad("frame_rate", "a finite frame rate > 0 Hz");
         }
         if !(self.resolution.is_finite() && self.resolution >= 0.0) {
-            return bad("resolution", "a finite resolution ≥ 0 m (0 = exact readings)");
+            return bad(
+                "resolution",
+                "a finite resolution ≥ 0 m (0 = exact readings)",
+            );
         }
         if !(self.distance.is_finite() && self.distance >= 0.0) {
             return bad("distance", "a finite distance ≥ 0 m");

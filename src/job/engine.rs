@@ -331,16 +331,8 @@ pub fn run_3d(
         Ok(r) => Some(rom_velocity_at_frames(r, &run)?),
         Err(_) => None,
     };
-    let y: Vec<f64> = run.records.iter().map(|r| r.position[1]).collect();
-    let v: Vec<f64> = run.records.iter().map(|r| r.velocity[1]).collect();
-    let series = Series {
-        dt: run.dt,
-        period: 1.0 / scene.drive.frequency,
-        y: &y,
-        v: &v,
-        stick: &run.stick_mask,
-        contacts: run.contact_names.len(),
-    };
+    let (y, v) = along_y(&run);
+    let series = series_of(&run, scene, &y, &v);
     let metrics = series.last_cycle();
     let settling = series.settling(scene.analysis.settling_threshold);
     let core = CoreSummary {
@@ -362,9 +354,7 @@ pub fn run_3d(
     let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
         relative_errors(&core, rom_core, drive.peak_velocity(), drive.amplitude())
     });
-    let per = series.steps_per_cycle();
-    let last = (y.len() - 1) / per * per - per;
-    let measured = super::measure::measure_samples(scene, &y, run.dt, last, per);
+    let measured = measure_last(scene, &series);
     let summary = EngineSummary {
         measured: measured.as_ref().map(|m| m.summary.clone()),
         contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
@@ -405,20 +395,36 @@ pub fn run_3d_only(
     let setup = engine_setup(scene, path)?;
     let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
     let run = run_engine(&setup, log_every, progress)?;
-    let y: Vec<f64> = run.records.iter().map(|r| r.position[1]).collect();
-    let v: Vec<f64> = run.records.iter().map(|r| r.velocity[1]).collect();
-    let series = Series {
+    let (y, v) = along_y(&run);
+    let series = series_of(&run, scene, &y, &v);
+    Ok((series.last_cycle(), measure_last(scene, &series)))
+}
+
+/// The moving body's position and velocity along y at every step.
+fn along_y(run: &EngineRun) -> (Vec<f64>, Vec<f64>) {
+    run.records
+        .iter()
+        .map(|r| (r.position[1], r.velocity[1]))
+        .unzip()
+}
+
+fn series_of<'a>(run: &'a EngineRun, scene: &Scene, y: &'a [f64], v: &'a [f64]) -> Series<'a> {
+    Series {
         dt: run.dt,
         period: 1.0 / scene.drive.frequency,
-        y: &y,
-        v: &v,
+        y,
+        v,
         stick: &run.stick_mask,
         contacts: run.contact_names.len(),
-    };
+    }
+}
+
+/// The run's end seen through the scene's instrument (its last cycle
+/// repeated when the run is shorter than the record).
+fn measure_last(scene: &Scene, series: &Series) -> Option<super::measure::MeasuredRun> {
     let per = series.steps_per_cycle();
-    let last = (y.len() - 1) / per * per - per;
-    let measured = super::measure::measure_samples(scene, &y, run.dt, last, per);
-    Ok((series.last_cycle(), measured))
+    let last = (series.y.len() - 1) / per * per - per;
+    super::measure::measure_samples(scene, series.y, series.dt, last, per)
 }
 
 /// The release in 3-D (MODEL §7A's ramp): the device settles on its track

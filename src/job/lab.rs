@@ -177,4 +177,3 @@ fn release_prediction(
         true_p2p_velocity: None,
     })
 }
-

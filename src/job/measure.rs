@@ -48,11 +48,7 @@ pub fn measure_rom(scene: &Scene, steady: &SteadyState, mean_velocity: f64) -> O
     let tr = &steady.trajectory;
     let t0 = steady.cycle_start;
     let y0 = tr.state(t0).y;
-    let position = periodic_position(
-        |s| tr.state(t0 + s).y - y0,
-        steady.period,
-        mean_velocity,
-    );
+    let position = periodic_position(|s| tr.state(t0 + s).y - y0, steady.period, mean_velocity);
     measure_periodic(scene, &position)
 }
 

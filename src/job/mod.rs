@@ -145,7 +145,11 @@ pub(crate) fn actual_inputs(plant: &Scene, inputs: &[VoltageInput]) -> Vec<Volta
         .enumerate()
         .map(|(i, input)| match input {
             VoltageInput::Sampled(s) => {
-                let shift = if i == 1 { m.phase_error * s.period } else { 0.0 };
+                let shift = if i == 1 {
+                    m.phase_error * s.period
+                } else {
+                    0.0
+                };
                 let mut values: Vec<f64> = (0..s.values.len())
                     .map(|k| s.at(k as f64 * s.spacing() + shift))
                     .collect();

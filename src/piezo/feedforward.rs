@@ -233,7 +233,11 @@ fn solve_spectra(
         let x = a.lu().solve(&b).unwrap_or_else(|| DVector::zeros(m));
         for i in 0..m {
             // A real input's DC bin is real.
-            u[i][k] = if k == 0 { Complex::new(x[i].re, 0.0) } else { x[i] };
+            u[i][k] = if k == 0 {
+                Complex::new(x[i].re, 0.0)
+            } else {
+                x[i]
+            };
         }
     }
     u

@@ -64,7 +64,9 @@ impl Device {
                 .iter()
                 .filter_map(|t| match t {
                     dynamic::ContactTip::Modal(m) => match &m.input {
-                        VoltageInput::Sampled(s) => Some((s.period / self.period()).round() as usize),
+                        VoltageInput::Sampled(s) => {
+                            Some((s.period / self.period()).round() as usize)
+                        }
                         VoltageInput::Continuous(_) => None,
                     },
                     dynamic::ContactTip::Prescribed => None,

@@ -109,17 +109,28 @@ impl Scene {
             self.validate_engine(&c, e)?;
         }
         if let Some(i) = &self.instrument {
-            i.check(1.0 / d.frequency).map_err(|e| SceneError::Invalid {
-                path: path.to_path_buf(),
-                key: e.key,
-                value: "(as given)".into(),
-                allowed: e.allowed,
-            })?;
+            i.check(1.0 / d.frequency)
+                .map_err(|e| SceneError::Invalid {
+                    path: path.to_path_buf(),
+                    key: e.key,
+                    value: "(as given)".into(),
+                    allowed: e.allowed,
+                })?;
         }
         self.validate_imperfections(&c)?;
         if let Some(r) = &self.release {
-            c.check("release.time", r.time, r.time.abs() < 1e3, "a finite time, s")?;
-            c.check("release.start", r.start, r.start.abs() < 1e3, "a finite position, m")?;
+            c.check(
+                "release.time",
+                r.time,
+                r.time.abs() < 1e3,
+                "a finite time, s",
+            )?;
+            c.check(
+                "release.start",
+                r.start,
+                r.start.abs() < 1e3,
+                "a finite position, m",
+            )?;
             c.positive("release.duration", r.duration, "s")?;
         }
         for key in self.sensitivity_keys() {
@@ -427,7 +438,12 @@ impl Scene {
         let m = &self.imperfections;
         for i in 0..2 {
             let key = format!("imperfections.gain[{i}]");
-            c.check(&key, m.gain[i], m.gain[i] > 0.0 && m.gain[i] <= 2.0, "a factor in (0, 2]")?;
+            c.check(
+                &key,
+                m.gain[i],
+                m.gain[i] > 0.0 && m.gain[i] <= 2.0,
+                "a factor in (0, 2]",
+            )?;
             let key = format!("imperfections.omega_scale[{i}]");
             let w = m.omega_scale[i];
             c.check(&key, w, w > 0.2 && w <= 5.0, "a factor in (0.2, 5]")?;
@@ -453,7 +469,8 @@ impl Scene {
             )?;
         }
         if !m.is_ideal() && !self.voltage_driven() {
-            let ok = m.gain == [1.0, 1.0] && m.omega_scale == [1.0, 1.0] && m.amplifier_limit.is_none();
+            let ok =
+                m.gain == [1.0, 1.0] && m.omega_scale == [1.0, 1.0] && m.amplifier_limit.is_none();
             c.check(
                 "imperfections",
                 0.0,

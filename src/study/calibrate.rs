@@ -44,7 +44,11 @@ pub struct FitKey {
 impl FitKey {
     /// Parse `KEY=LO:HI`; the message says what is allowed.
     pub fn parse(arg: &str) -> Result<FitKey, String> {
-        let usage = || format!("--fit {arg}: expected KEY=LO:HI with LO < HI, e.g. --fit friction.mu_k=0.2:0.6");
+        let usage = || {
+            format!(
+                "--fit {arg}: expected KEY=LO:HI with LO < HI, e.g. --fit friction.mu_k=0.2:0.6"
+            )
+        };
         let (key, range) = arg.split_once('=').ok_or_else(usage)?;
         let (lo, hi) = range.split_once(':').ok_or_else(usage)?;
         let num = |s: &str| s.trim().parse::<f64>().ok().filter(|v| v.is_finite());
@@ -76,6 +80,11 @@ pub struct CalibrationOptions {
     pub iterations: u64,
     /// Overrides applied at every point (before the fitted values).
     pub sets: Vec<String>,
+    /// Step of the central differences for the Jacobian, as a fraction of
+    /// each key's box (default 1e-3). Outputs that are quantised — the ADC's
+    /// levels in a p2p of the measured velocity — are flat at small steps:
+    /// take a step that crosses many levels there (e.g. 0.02).
+    pub jacobian_step: f64,
 }
 
 /// A fitted key's result.
@@ -177,7 +186,6 @@ impl Problem<'_> {
         }
         sets
     }
-
 
     /// Weighted residuals at `u` (clamped into the box).
     fn residuals(&self, u: &[f64], readings: Readings) -> Result<Vec<f64>, JobError> {
@@ -332,7 +340,7 @@ pub fn calibrate(exp: &Experiment, opts: &CalibrationOptions) -> Result<Calibrat
         .cloned()
         .expect("at least one start");
     let best: Vec<f64> = best.iter().map(|x| x.clamp(0.0, 1.0)).collect();
-    let j = jacobian(&problem, &best, 1e-3)?;
+    let j = jacobian(&problem, &best, opts.jacobian_step)?;
     let exact = problem.residuals(&best, Readings::Instrument)?;
     let chi2: f64 = exact.iter().map(|r| r * r).sum();
     let dof = problem.data.len() as i64 - dim as i64;
@@ -360,7 +368,12 @@ pub fn calibrate(exp: &Experiment, opts: &CalibrationOptions) -> Result<Calibrat
         directions,
         starts: starts
             .into_iter()
-            .map(|(c, u)| (c, opts.fits.iter().zip(&u).map(|(f, x)| f.value(*x)).collect()))
+            .map(|(c, u)| {
+                (
+                    c,
+                    opts.fits.iter().zip(&u).map(|(f, x)| f.value(*x)).collect(),
+                )
+            })
             .collect(),
         evaluations: problem
             .evaluations
@@ -371,7 +384,11 @@ pub fn calibrate(exp: &Experiment, opts: &CalibrationOptions) -> Result<Calibrat
 
 /// The `--set` arguments that put `values` (one per fitted key) into the
 /// experiment's scene (array elements carry the rest of their array).
-pub fn fitted_sets(exp: &Experiment, opts: &CalibrationOptions, values: &[f64]) -> Result<Vec<String>, JobError> {
+pub fn fitted_sets(
+    exp: &Experiment,
+    opts: &CalibrationOptions,
+    values: &[f64],
+) -> Result<Vec<String>, JobError> {
     let arrays = array_templates(exp, opts)?;
     let mut sets = opts.sets.clone();
     for ((f, x), array) in opts.fits.iter().zip(values).zip(&arrays) {
@@ -431,7 +448,13 @@ fn check_keys(exp: &Experiment, opts: &CalibrationOptions) -> Result<(), JobErro
 
 type Uncertainty = (Vec<FittedValue>, Vec<Vec<f64>>, Vec<Direction>);
 
-fn uncertainty(opts: &CalibrationOptions, u: &[f64], j: &DMatrix<f64>, chi2: f64, dof: i64) -> Uncertainty {
+fn uncertainty(
+    opts: &CalibrationOptions,
+    u: &[f64],
+    j: &DMatrix<f64>,
+    chi2: f64,
+    dof: i64,
+) -> Uncertainty {
     let dim = u.len();
     let svd = j.clone().svd(false, true);
     let v_t = svd.v_t.clone().expect("computed");
@@ -452,7 +475,11 @@ fn uncertainty(opts: &CalibrationOptions, u: &[f64], j: &DMatrix<f64>, chi2: f64
         cov_u += &v * v.transpose() / (d.singular_value * d.singular_value);
     }
     let unidentified: Vec<&Direction> = directions.iter().filter(|d| !d.identifiable).collect();
-    let birge = if dof > 0 { (chi2 / dof as f64).sqrt().max(1.0) } else { 1.0 };
+    let birge = if dof > 0 {
+        (chi2 / dof as f64).sqrt().max(1.0)
+    } else {
+        1.0
+    };
     let fitted = opts
         .fits
         .iter()
@@ -495,7 +522,11 @@ fn uncertainty(opts: &CalibrationOptions, u: &[f64], j: &DMatrix<f64>, chi2: f64
 
 /// The calibrated scene: the experiment's scene extended with the fitted
 /// values (`extends` relative to `dir`, where the file is written).
-pub fn calibrated_scene(exp: &Experiment, cal: &Calibration, dir: &Path) -> Result<String, JobError> {
+pub fn calibrated_scene(
+    exp: &Experiment,
+    cal: &Calibration,
+    dir: &Path,
+) -> Result<String, JobError> {
     let scene = load_scene(&exp.scene_path, &[])?;
     let mut tree = toml::Table::new();
     for f in &cal.fitted {
@@ -513,9 +544,9 @@ pub fn calibrated_scene(exp: &Experiment, cal: &Calibration, dir: &Path) -> Resu
         cal.dof
     );
     for f in &cal.fitted {
-        let ci = f
-            .interval
-            .map_or("not identifiable".to_string(), |[a, b]| format!("95 % {a:.6e} … {b:.6e}"));
+        let ci = f.interval.map_or("not identifiable".to_string(), |[a, b]| {
+            format!("95 % {a:.6e} … {b:.6e}")
+        });
         text += &format!("# {} = {:.6e} ({ci})\n", f.key, f.value);
     }
     text += &format!("extends = {:?}\n\n", base.to_string_lossy());
@@ -525,7 +556,12 @@ pub fn calibrated_scene(exp: &Experiment, cal: &Calibration, dir: &Path) -> Resu
 
 /// Put `value` at `key` into `tree`; an array element carries the rest of
 /// the scene's array.
-fn set_in(tree: &mut toml::Table, scene: &crate::scene::Scene, key: &str, value: f64) -> Result<(), JobError> {
+fn set_in(
+    tree: &mut toml::Table,
+    scene: &crate::scene::Scene,
+    key: &str,
+    value: f64,
+) -> Result<(), JobError> {
     let full = toml::Value::try_from(scene).expect("a scene serializes");
     let parts: Vec<&str> = key.split('.').collect();
     let mut node = tree;
@@ -541,9 +577,10 @@ fn set_in(tree: &mut toml::Table, scene: &crate::scene::Scene, key: &str, value:
     let last = parts[parts.len() - 1];
     match last.split_once('[') {
         Some((name, rest)) => {
-            let i: usize = rest.trim_end_matches(']').parse().map_err(|_| {
-                JobError::Engine(format!("--fit {key}: not an array element"))
-            })?;
+            let i: usize = rest
+                .trim_end_matches(']')
+                .parse()
+                .map_err(|_| JobError::Engine(format!("--fit {key}: not an array element")))?;
             let mut array = match node.get(name) {
                 Some(toml::Value::Array(a)) => a.clone(),
                 _ => source
@@ -553,7 +590,9 @@ fn set_in(tree: &mut toml::Table, scene: &crate::scene::Scene, key: &str, value:
                     .unwrap_or_default(),
             };
             if i >= array.len() {
-                return Err(JobError::Engine(format!("--fit {key}: index outside the array")));
+                return Err(JobError::Engine(format!(
+                    "--fit {key}: index outside the array"
+                )));
             }
             array[i] = toml::Value::Float(value);
             node.insert(name.to_string(), toml::Value::Array(array));
@@ -599,7 +638,11 @@ pub fn write_calibration(
     std::fs::create_dir_all(dir).map_err(io)?;
     let json = dir.join("calibration.json");
     let value = serde_json::json!({ "calibration": cal, "rerun_3d": rerun_3d.map(|r| r.iter().map(|(l, rom, d3)| serde_json::json!({"label": l, "rom": rom, "3d": d3, "relative_difference": (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE)})).collect::<Vec<_>>()) });
-    std::fs::write(&json, serde_json::to_string_pretty(&value).expect("serializes")).map_err(io)?;
+    std::fs::write(
+        &json,
+        serde_json::to_string_pretty(&value).expect("serializes"),
+    )
+    .map_err(io)?;
     let scene = dir.join("calibrated.toml");
     std::fs::write(&scene, calibrated_scene(exp, cal, dir)?).map_err(io)?;
     let md = dir.join("calibration.md");
@@ -607,7 +650,11 @@ pub fn write_calibration(
     Ok(vec![json, md, scene])
 }
 
-fn markdown(exp: &Experiment, cal: &Calibration, rerun_3d: Option<&[(String, f64, f64)]>) -> String {
+fn markdown(
+    exp: &Experiment,
+    cal: &Calibration,
+    rerun_3d: Option<&[(String, f64, f64)]>,
+) -> String {
     let mut s = format!(
         "# Calibration: {}\n\n{}\n\nScene `{}`, engine {}, instrument: {}. χ² = {:.3} for {} degrees of freedom ({} model evaluations, {:.1} s).\n\n",
         cal.experiment,
@@ -622,7 +669,11 @@ fn markdown(exp: &Experiment, cal: &Calibration, rerun_3d: Option<&[(String, f64
     );
     s += "## Fitted values\n\n| key | value | 1σ | 95 % interval | 95 % (σ × √(χ²/dof) if > 1) | bounds |\n|---|---|---|---|---|---|\n";
     for f in &cal.fitted {
-        let opt = |x: Option<[f64; 2]>| x.map_or("not identifiable".into(), |[a, b]| format!("{a:.5e} … {b:.5e}"));
+        let opt = |x: Option<[f64; 2]>| {
+            x.map_or("not identifiable".into(), |[a, b]| {
+                format!("{a:.5e} … {b:.5e}")
+            })
+        };
         s += &format!(
             "| `{}` | {:.6e}{} | {} | {} | {} | {:e} … {:e} |\n",
             f.key,
@@ -643,13 +694,28 @@ fn markdown(exp: &Experiment, cal: &Calibration, rerun_3d: Option<&[(String, f64
         );
     }
     s += "\n## Correlations\n\n| | ";
-    s += &cal.fitted.iter().map(|f| format!("`{}`", f.key)).collect::<Vec<_>>().join(" | ");
+    s += &cal
+        .fitted
+        .iter()
+        .map(|f| format!("`{}`", f.key))
+        .collect::<Vec<_>>()
+        .join(" | ");
     s += " |\n|---|";
     s += &"---|".repeat(cal.fitted.len());
     s += "\n";
     for (i, row) in cal.correlations.iter().enumerate() {
         s += &format!("| `{}` | ", cal.fitted[i].key);
-        s += &row.iter().map(|c| if c.is_finite() { format!("{c:+.3}") } else { "–".into() }).collect::<Vec<_>>().join(" | ");
+        s += &row
+            .iter()
+            .map(|c| {
+                if c.is_finite() {
+                    format!("{c:+.3}")
+                } else {
+                    "–".into()
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(" | ");
         s += " |\n";
     }
     s += "\n## Identifiability\n\nSingular values of the weighted Jacobian with each key scaled to its box; below 1 the data change χ² by less than 1 across the whole box along that combination.\n\n| singular value | combination | identifiable |\n|---|---|---|\n";
@@ -661,16 +727,29 @@ fn markdown(exp: &Experiment, cal: &Calibration, rerun_3d: Option<&[(String, f64
             .map(|(c, f)| format!("{c:+.3}·`{}`", f.key))
             .collect::<Vec<_>>()
             .join(" ");
-        s += &format!("| {:.4e} | {combo} | {} |\n", d.singular_value, if d.identifiable { "yes" } else { "**no**" });
+        s += &format!(
+            "| {:.4e} | {combo} | {} |\n",
+            d.singular_value,
+            if d.identifiable { "yes" } else { "**no**" }
+        );
     }
     s += "\n## Starts\n\n| χ² (expected readings) | point |\n|---|---|\n";
     for (c, p) in &cal.starts {
-        s += &format!("| {c:.4} | {} |\n", p.iter().map(|x| format!("{x:.5e}")).collect::<Vec<_>>().join(", "));
+        s += &format!(
+            "| {c:.4} | {} |\n",
+            p.iter()
+                .map(|x| format!("{x:.5e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
     }
     if let Some(r) = rerun_3d {
         s += "\n## The fitted point in 3-D\n\n| datum | ROM | 3-D | 3-D − ROM (relative) |\n|---|---|---|---|\n";
         for (l, rom, d3) in r {
-            s += &format!("| {l} | {rom:.6e} | {d3:.6e} | {:+.3} % |\n", 100.0 * (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE));
+            s += &format!(
+                "| {l} | {rom:.6e} | {d3:.6e} | {:+.3} % |\n",
+                100.0 * (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE)
+            );
         }
     }
     s

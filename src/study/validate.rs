@@ -148,7 +148,11 @@ pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentRepo
                 name: exp.file.name.clone(),
                 description: exp.file.description.clone(),
                 instrument: exp.file.instrument.clone(),
-                data: exp.data().into_iter().map(|(_, l, v, s)| (l, v, s)).collect(),
+                data: exp
+                    .data()
+                    .into_iter()
+                    .map(|(_, l, v, s)| (l, v, s))
+                    .collect(),
                 variants: results,
             }
         })
@@ -162,7 +166,14 @@ fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
     };
     let outcome = (|| -> Result<(Vec<f64>, Vec<(String, f64)>), JobError> {
         let e = edit(variant);
-        let points = predict(exp, variant.engine(), &scene_path, &[], &e, Readings::Instrument)?;
+        let points = predict(
+            exp,
+            variant.engine(),
+            &scene_path,
+            &[],
+            &e,
+            Readings::Instrument,
+        )?;
         let values: Vec<f64> = points.into_iter().flat_map(|p| p.values).collect();
         let extra = exp
             .file
@@ -172,7 +183,10 @@ fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
                 let mut scene = load_scene(&scene_path, &crate::experiment::set_args(&p.set))?;
                 e(&mut scene);
                 let r = predict_condition(&scene, &scene_path, variant.engine())?;
-                Ok((p.label.clone(), r.measured.map_or(f64::NAN, |m| m.mean_velocity)))
+                Ok((
+                    p.label.clone(),
+                    r.measured.map_or(f64::NAN, |m| m.mean_velocity),
+                ))
             })
             .collect::<Result<Vec<_>, JobError>>()?;
         Ok((values, extra))
@@ -211,7 +225,10 @@ fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
 pub fn write_validation(reports: &[ExperimentReport], dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)?;
     let json = dir.join("validation.json");
-    std::fs::write(&json, serde_json::to_string_pretty(reports).expect("serializes"))?;
+    std::fs::write(
+        &json,
+        serde_json::to_string_pretty(reports).expect("serializes"),
+    )?;
     let md = dir.join("validation.md");
     std::fs::write(&md, markdown(reports))?;
     Ok(vec![json, md])
@@ -222,7 +239,10 @@ fn markdown(reports: &[ExperimentReport]) -> String {
         "# Validation against the lab\n\nEvery prediction is taken through the experiment's instrument chain (the scene's `[instrument]`) and compared with the measured number; residuals are (model − measured)/σ.\n",
     );
     for r in reports {
-        s += &format!("\n## {}\n\n{}\n\nInstrument: {}.\n\n", r.name, r.description, r.instrument);
+        s += &format!(
+            "\n## {}\n\n{}\n\nInstrument: {}.\n\n",
+            r.name, r.description, r.instrument
+        );
         let show_rows = r.data.len() <= 6;
         s += "| variant | χ² |";
         if show_rows {
@@ -260,8 +280,11 @@ fn markdown(reports: &[ExperimentReport]) -> String {
                     .join(", ")
             );
         }
-        let with_predictions: Vec<&VariantResult> =
-            r.variants.iter().filter(|v| !v.predictions.is_empty()).collect();
+        let with_predictions: Vec<&VariantResult> = r
+            .variants
+            .iter()
+            .filter(|v| !v.predictions.is_empty())
+            .collect();
         if !with_predictions.is_empty() {
             s += "\nPredicted measured mean velocity where no data were given:\n\n| variant |";
             for (l, _) in &with_predictions[0].predictions {

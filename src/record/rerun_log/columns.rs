@@ -149,7 +149,28 @@ pub(super) fn measured_series(
         step: None,
     };
     let label = format!("measured ({})", m.summary.chain);
-    series(rec, "plots/velocity/measured", &label, colour::MEASURED, &index, s.v.clone())?;
-    series(rec, "plots/position/measured", &label, colour::MEASURED, &index, s.y.clone())?;
-    series(rec, "plots/position/true", "true (instrument samples)", colour::ENGINE, &index, s.true_y.clone())
+    series(
+        rec,
+        "plots/velocity/measured",
+        &label,
+        colour::MEASURED,
+        &index,
+        s.v.clone(),
+    )?;
+    series(
+        rec,
+        "plots/position/measured",
+        &label,
+        colour::MEASURED,
+        &index,
+        s.y.clone(),
+    )?;
+    series(
+        rec,
+        "plots/position/true",
+        "true (instrument samples)",
+        colour::ENGINE,
+        &index,
+        s.true_y.clone(),
+    )
 }

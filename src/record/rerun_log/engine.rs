@@ -62,7 +62,12 @@ pub fn log_engine_report(rec: &RecordingStream, report: &EngineReport) -> Result
     if let Some(m) = &report.measured {
         // Series measured on the run's own samples are on its clock; a
         // repeated last cycle starts at that cycle.
-        let offset = if m.series.t.last().is_some_and(|&t| t <= run.records.last().map_or(0.0, |r| r.t) + 1e-9) {
+        let offset = if m
+            .series
+            .t
+            .last()
+            .is_some_and(|&t| t <= run.records.last().map_or(0.0, |r| r.t) + 1e-9)
+        {
             0.0
         } else {
             let per = (report.setup.actuators[0].drive.period() / run.dt).round() as usize;
