@@ -257,3 +257,31 @@ fn the_calibrated_tripod_prints_its_measured_velocity_for_any_amplitude() {
         "{measured} vs {truth} over {time} s"
     );
 }
+
+#[test]
+fn validate_reports_the_calibrated_ramp_within_the_videos_resolution() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ramp.toml");
+    let o = piezostep(&[
+        "validate",
+        exp.to_str().unwrap(),
+        "--skip-3d",
+        "--json",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ramp = &j[0];
+    assert_eq!(ramp["data"].as_array().unwrap().len(), 29);
+    // The undriven ramp has no kinematic or voltage variant; with --skip-3d
+    // the calibrated scene is what is left.
+    let variants = ramp["variants"].as_array().unwrap();
+    assert_eq!(variants.len(), 1);
+    assert_eq!(variants[0]["variant"], "calibrated");
+    // RMS ≤ 1 mm (the video's resolution) with σ = 0.74 mm per reading is
+    // χ² ≤ 29 (1/0.74)² = 53.
+    let chi2 = variants[0]["chi2"].as_f64().unwrap();
+    assert!(chi2 < 29.0 / (0.74f64 * 0.74), "χ² {chi2}");
+    assert!(dir.path().join("validation.md").exists());
+}
