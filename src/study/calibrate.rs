@@ -166,25 +166,21 @@ struct Problem<'a> {
     opts: &'a CalibrationOptions,
     /// Per fitted key: for an array element `name[i]`, the scene's whole
     /// array (a `--set` of one element needs the array in the file).
-    arrays: Vec<Option<(String, Vec<toml::Value>, usize)>>,
+    arrays: Vec<ArrayTemplate>,
     data: Vec<(f64, f64)>,
     evaluations: std::sync::atomic::AtomicUsize,
 }
 
 impl Problem<'_> {
     fn sets(&self, u: &[f64]) -> Vec<String> {
-        let mut sets = self.opts.sets.clone();
-        for ((f, x), array) in self.opts.fits.iter().zip(u).zip(&self.arrays) {
-            sets.push(match array {
-                Some((name, values, i)) => {
-                    let mut values = values.clone();
-                    values[*i] = toml::Value::Float(f.value(*x));
-                    format!("{name}={}", toml::Value::Array(values))
-                }
-                None => format!("{}={:e}", f.key, f.value(*x)),
-            });
-        }
-        sets
+        let values: Vec<f64> = self
+            .opts
+            .fits
+            .iter()
+            .zip(u)
+            .map(|(f, x)| f.value(*x))
+            .collect();
+        set_arguments(self.opts, &self.arrays, &values)
     }
 
     /// Weighted residuals at `u` (clamped into the box).
@@ -389,9 +385,19 @@ pub fn fitted_sets(
     opts: &CalibrationOptions,
     values: &[f64],
 ) -> Result<Vec<String>, JobError> {
-    let arrays = array_templates(exp, opts)?;
+    Ok(set_arguments(opts, &array_templates(exp, opts)?, values))
+}
+
+type ArrayTemplate = Option<(String, Vec<toml::Value>, usize)>;
+
+/// `opts.sets` followed by one `--set` per fitted key at `values`.
+fn set_arguments(
+    opts: &CalibrationOptions,
+    arrays: &[ArrayTemplate],
+    values: &[f64],
+) -> Vec<String> {
     let mut sets = opts.sets.clone();
-    for ((f, x), array) in opts.fits.iter().zip(values).zip(&arrays) {
+    for ((f, x), array) in opts.fits.iter().zip(values).zip(arrays) {
         sets.push(match array {
             Some((name, values, i)) => {
                 let mut values = values.clone();
@@ -401,14 +407,14 @@ pub fn fitted_sets(
             None => format!("{}={x:e}", f.key),
         });
     }
-    Ok(sets)
+    sets
 }
 
 /// The scene's arrays behind fitted elements `name[i]`.
 fn array_templates(
     exp: &Experiment,
     opts: &CalibrationOptions,
-) -> Result<Vec<Option<(String, Vec<toml::Value>, usize)>>, JobError> {
+) -> Result<Vec<ArrayTemplate>, JobError> {
     let scene = load_scene(&exp.scene_path, &opts.sets)?;
     let tree = toml::Value::try_from(&scene).expect("a scene serializes");
     Ok(opts

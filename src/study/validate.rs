@@ -59,7 +59,7 @@ impl Variant {
         }
     }
 
-    /// How the variant changes a scene; `None` if it does not apply.
+    /// Whether the variant applies to the experiment's scene.
     fn applies(&self, exp: &Experiment, scene: &Scene) -> bool {
         let voltage = scene.voltage_driven();
         match self {
