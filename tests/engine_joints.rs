@@ -32,6 +32,8 @@ fn pendulum(joint: &str, limits: &str) -> EngineSetup {
         track: false,
         contact_angle: None,
         payload: None,
+        com_offset: [0.0, 0.0],
+        sphere_height: None,
         preload: None,
         settle_time: 0.0,
         release: false,

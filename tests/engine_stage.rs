@@ -216,3 +216,97 @@ fn preload_springs_set_each_actuators_normal_load() {
         );
     }
 }
+
+/// A dual-mode run (both actuators slide all the time, so the loads are
+/// determinate): each sphere's mean normal force over the last cycle in
+/// the model's order (1L, 1R, 2L, 2R), N, and the stage's final record.
+fn sphere_loads(sets: &[&str]) -> (Vec<f64>, piezostep::engine::StepRecord) {
+    let mut all = vec!["engine.cycles=4"];
+    all.extend_from_slice(sets);
+    let sc = scene("stage.toml", &all);
+    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let c = &r.summary.contacts;
+    assert_eq!(c.len(), 4, "{c:?}");
+    let loads = [
+        "tip_1_sphere_left",
+        "tip_1_sphere_right",
+        "tip_2_sphere_left",
+        "tip_2_sphere_right",
+    ]
+    .iter()
+    .map(|n| c.iter().find(|c| c.name == *n).unwrap().mean_normal_force)
+    .collect();
+    (loads, r.run.records.last().unwrap().clone())
+}
+
+#[test]
+fn centre_of_mass_offset_shares_the_weight_by_the_lever_rule() {
+    // The centre of mass 2 mm toward stack 2 over the 12 mm spacing: a
+    // rigid stage on two supports puts 1/2 + 2/12 of its weight on stack 2
+    // (statics), which is what model B's lever_loads gives; the 3-D stage
+    // finds it from its own contacts. 1.5 % of the weight allowed: the
+    // groove test's 1 % for the contact springs plus the pitch moment of
+    // the (dual-mode, nearly constant) friction at the contacts.
+    let gamma = 0.908f64;
+    let (n, _) = sphere_loads(&["imperfections.com_offset=[0.0, 0.002]"]);
+    let weight = 0.006 * GRAVITY;
+    let expect = piezostep::rom::stage::lever_loads(None, weight, 0.002, 0.012);
+    assert!((expect[1] / weight - (0.5 + 2.0 / 12.0)).abs() < 1e-12);
+    for i in 0..2 {
+        // Each stack's two flank normals carry its vertical load / sin γ_c.
+        let vertical = (n[2 * i] + n[2 * i + 1]) * gamma.sin();
+        assert!(
+            (vertical - expect[i]).abs() < 0.015 * weight,
+            "stack {}: {vertical} N vs lever rule {} N",
+            i + 1,
+            expect[i]
+        );
+    }
+}
+
+#[test]
+fn sphere_height_errors_move_the_stage_not_its_stack_loads() {
+    // Four sphere contacts on the groove's two flanks constrain four of
+    // the stage's six degrees of freedom independently (a kinematic
+    // coupling, not four vertical supports): height errors are taken up by
+    // a rigid motion of the stage. One sphere 20 µm taller: each stack
+    // still carries half the load (1 %, the groove test's allowance), so
+    // model B's friction capacity is unchanged; only the split between a
+    // stack's two flanks moves (the stage rolls, its centre of mass shifts
+    // over the groove: measured ±0.65 %). Both of stack 1's spheres 20 µm
+    // taller: the stage pitches by −δ/s about x (the −y end up) and its
+    // centre rises δ/2, 5 %.
+    let (_, base_end) = sphere_loads(&[]);
+    let (one, _) = sphere_loads(&["imperfections.sphere_height=[2e-5, 0.0, 0.0, 0.0]"]);
+    let total: f64 = one.iter().sum();
+    for i in 0..2 {
+        let share = (one[2 * i] + one[2 * i + 1]) / total;
+        assert!((share - 0.5).abs() < 0.01, "stack {}: share {share}", i + 1);
+    }
+    let (delta, s) = (2e-5, 0.012);
+    let (_, end) = sphere_loads(&["imperfections.sphere_height=[2e-5, 2e-5, 0.0, 0.0]"]);
+    let pitch = end.attitude[2] - base_end.attitude[2];
+    assert!(
+        (pitch + delta / s).abs() < 0.05 * delta / s,
+        "rotation about x {pitch} rad vs {}",
+        -delta / s
+    );
+    let rise = end.position[2] - base_end.position[2];
+    assert!(
+        (rise - delta / 2.0).abs() < 0.05 * delta / 2.0,
+        "rise {rise} m vs {}",
+        delta / 2.0
+    );
+}
+#[test]
+fn sphere_height_list_must_name_every_tip_sphere() {
+    let sc = scene("stage.toml", &["imperfections.sphere_height=[1e-5, 0.0]"]);
+    let Err(err) = run_3d(&sc, &scene_path("stage.toml"), |_| {}) else {
+        panic!("a 2-entry sphere_height on a 4-sphere stage was accepted")
+    };
+    let err = err.to_string();
+    assert!(
+        err.contains("imperfections.sphere_height") && err.contains("4 tip spheres"),
+        "{err}"
+    );
+}

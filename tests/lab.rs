@@ -134,10 +134,63 @@ fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
             "period-to-period {diff} V"
         );
     }
-    assert!(
-        s.imperfections.amplifier_limit.is_none(),
-        "see stage_rig.toml"
-    );
+    // The rig as published clips at ±20 V, and the stroke's top needs more.
+    assert_eq!(s.imperfections.amplifier_limit, Some([-20.0, 20.0]));
+    let played = piezostep::job::actual_inputs(&s, &plan.inputs);
+    for (designed, clipped) in plan.inputs.iter().zip(&played) {
+        let (
+            piezostep::rom::tip::VoltageInput::Sampled(d),
+            piezostep::rom::tip::VoltageInput::Sampled(c),
+        ) = (designed, clipped)
+        else {
+            panic!("sampled")
+        };
+        assert!(d.range().1 > 20.0 && (c.range().1 - 20.0).abs() < 1e-12);
+        let clipped_share =
+            c.values.iter().filter(|v| **v >= 20.0).count() as f64 / c.values.len() as f64;
+        assert!(
+            clipped_share > 0.01,
+            "{clipped_share} of the samples at the clip"
+        );
+    }
+}
+
+#[test]
+fn the_clipped_stage_with_mu_s_equal_to_mu_k_is_the_limit_of_mu_s_above_it() {
+    // A clipped stack stands still at the top of its stroke, and with
+    // μ_s = μ_k a break-away is tangential: both made the voltage ROM
+    // chatter between stick and slip without advancing time (it stopped
+    // with "integration stalled"). The integrator now steps through a
+    // chatter (1e-6 of a period without switch location). The Coulomb law
+    // is continuous in μ_s → μ_k, so the run must be the limit of runs
+    // with μ_s just above μ_k: v̄ and p2p within 1e-6 of the p2p at
+    // μ_s = μ_k (1 + 1e-4) (measured: 1e-8 relative), single and dual mode.
+    let path = common::scene_path("lab/stage_rig.toml");
+    for phase in ["0.0", "0.5"] {
+        let run = |mu_s: &str| {
+            let s = scene(
+                "lab/stage_rig.toml",
+                &[
+                    &format!("drive.phase={phase}"),
+                    "friction.mu_k=0.2",
+                    &format!("friction.mu_s={mu_s}"),
+                ],
+            );
+            piezostep::job::steady_measured(&s, &path).unwrap().0
+        };
+        let (equal, above) = (run("0.2"), run("0.20002"));
+        let scale = above.p2p_velocity;
+        assert!(scale > 1e-4, "φ = {phase}: p2p {scale}");
+        for (key, a, b) in [
+            ("v̄", equal.mean_velocity, above.mean_velocity),
+            ("p2p", equal.p2p_velocity, above.p2p_velocity),
+        ] {
+            assert!(
+                (a - b).abs() < 1e-6 * scale,
+                "φ = {phase} {key}: {a:e} vs {b:e}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -4,6 +4,7 @@
 
 mod calibrate;
 mod compare;
+mod explain;
 mod feedforward;
 mod inspect;
 mod modes;
@@ -161,6 +162,10 @@ pub enum Command {
     /// Run every shipped experiment (experiments/*.toml) against the model
     /// variants, through the instrument chains: one report with residuals in σ.
     Validate(validate::ValidateArgs),
+    /// Size and rank the candidate explanations of an experiment's measured
+    /// number (its [explain] section): the size each needs, forward motion,
+    /// the measured velocity's spectrum, what a lab would measure.
+    Explain(explain::ExplainArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -263,6 +268,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Modes(args) => modes::run(&args),
         Command::Calibrate(args) => calibrate::run(&args),
         Command::Validate(args) => validate::run(&args),
+        Command::Explain(args) => explain::run(&args),
     }
 }
 

@@ -343,6 +343,45 @@ fn mesh_shape(
     })
 }
 
+/// Apply `setup.sphere_height` (wear): move each tip sphere along its
+/// frame's z by its height error. The list must name every tip sphere, and
+/// an error must stay below the sphere's radius.
+fn raise_spheres(setup: &EngineSetup, pieces: &mut [Piece], file: &str) -> Result<(), BuildError> {
+    let Some(heights) = &setup.sphere_height else {
+        return Ok(());
+    };
+    let mut spheres: Vec<usize> = (0..pieces.len())
+        .filter(|&i| pieces[i].actuator.is_some() && pieces[i].shape.as_ball().is_some())
+        .collect();
+    // Stable: each tip keeps its URDF collision order.
+    spheres.sort_by_key(|&i| pieces[i].actuator);
+    let problem = |problem: String| BuildError::Model {
+        file: file.to_string(),
+        problem,
+    };
+    if heights.len() != spheres.len() {
+        return Err(problem(format!(
+            "imperfections.sphere_height has {} entries; the model has {} tip spheres (one height error each, m, grouped by actuator)",
+            heights.len(),
+            spheres.len()
+        )));
+    }
+    for (k, (&i, &h)) in spheres.iter().zip(heights).enumerate() {
+        let piece = &mut pieces[i];
+        let radius = piece.shape.as_ball().map_or(0.0, |b| b.radius);
+        if !(h.is_finite() && h.abs() < radius) {
+            return Err(problem(format!(
+                "imperfections.sphere_height[{k}] = {h} m on {}: allowed is a height error smaller than the sphere's radius {radius} m",
+                piece.name
+            )));
+        }
+        let up = piece.local.rotation * Vector3::z();
+        piece.local =
+            Isometry3::from_parts((up * h).into(), UnitQuaternion::identity()) * piece.local;
+    }
+    Ok(())
+}
+
 /// Build the Rapier bodies and colliders of `setup`.
 pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     let d = &setup.description;
@@ -414,6 +453,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             }
         })
         .collect();
+    raise_spheres(setup, &mut pieces, &file)?;
     place_moving_body(setup, &mut plans, moving_plan, &pieces);
     let mut bodies = RigidBodySet::new();
     let mut colliders = ColliderSet::new();
@@ -427,6 +467,10 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
                 RigidBodyBuilder::dynamic().can_sleep(false)
             };
             let mut mass = *mass;
+            if !p.fixed {
+                let [x, y] = setup.com_offset;
+                mass.local_com += Vector::new(x, y, 0.0);
+            }
             if let (false, Some((m, offset))) = (p.fixed, setup.payload) {
                 let com = mass.local_com + Vector::new(offset[0], offset[1], offset[2]);
                 mass += MassProperties::new(com, m, Vector::ZERO);

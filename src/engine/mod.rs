@@ -75,6 +75,13 @@ pub struct EngineSetup {
     pub contact_angle: Option<f64>,
     /// Extra point mass on the moving body: kg and offset from its centre of mass, m.
     pub payload: Option<(f64, [f64; 3])>,
+    /// Shift [x, y] of the moving body's centre of mass in its frame, m
+    /// (an imperfection: the inertia about the centre of mass is kept).
+    pub com_offset: [f64; 2],
+    /// Height error of each tip sphere, m, positive = taller: grouped by
+    /// actuator (in `actuators` order), each tip's spheres in the URDF's
+    /// collision order. `None` = none.
+    pub sphere_height: Option<Vec<f64>>,
     /// Extra force pressing the moving body onto each actuator, N (along
     /// −z, applied above the centroid of that actuator's spheres): a preload
     /// spring. Indexed like `actuators`.

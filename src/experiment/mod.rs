@@ -161,6 +161,69 @@ pub struct ExperimentFile {
     /// The conditions.
     #[serde(rename = "point")]
     pub points: Vec<Point>,
+    /// Candidate explanations of one measured number (`piezostep explain`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explain: Option<ExplainSpec>,
+}
+
+/// What `piezostep explain` sizes: one point's measured number, and the
+/// candidates that might produce it.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExplainSpec {
+    /// Label of the point whose measured number is explained.
+    pub point: String,
+    /// Label of a second point reported beside it at each candidate's size
+    /// (e.g. the other drive mode), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<String>,
+    /// Start from the calibrated scene (true) or the scene as built.
+    #[serde(default = "yes")]
+    pub from_calibrated: bool,
+    /// The candidates.
+    #[serde(rename = "candidate")]
+    pub candidates: Vec<Candidate>,
+}
+
+/// Through which chain a candidate's size is found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Chain {
+    /// The scene's estimator without ADC levels or sensor noise: the
+    /// candidate must explain the number on its own.
+    #[default]
+    Ideal,
+    /// The scene's instrument chain as it is (for the measurement floor).
+    Lab,
+}
+
+/// One candidate explanation: scene keys scanned from their nominal value
+/// until the model reproduces the measured number.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Candidate {
+    /// Short name.
+    pub name: String,
+    /// The family it belongs to (e.g. "friction-capacity imbalance").
+    pub family: String,
+    /// Scene keys given the scanned value (all the same value).
+    pub keys: Vec<String>,
+    /// The keys' ideal value (no imperfection).
+    pub nominal: f64,
+    /// Scanned interval [from, to], starting at or near `nominal`.
+    pub range: [f64; 2],
+    /// Extra scene overrides the keys need (e.g. the array they index).
+    #[serde(default)]
+    pub set: BTreeMap<String, toml::Value>,
+    /// A deviation from nominal a lab could plausibly have, same unit.
+    pub plausible: f64,
+    /// What `plausible` rests on.
+    pub plausible_note: String,
+    /// The chain the size is found through.
+    #[serde(default)]
+    pub chain: Chain,
+    /// What a lab would measure to confirm or rule it out.
+    pub measure: String,
 }
 
 /// A condition predicted without data.
@@ -250,6 +313,9 @@ impl Experiment {
                 None => None,
             });
         }
+        if let Some(e) = &file.explain {
+            check_explain(e, &file.points).map_err(|(k, m)| invalid(k, m))?;
+        }
         Ok(Experiment {
             scene_path: dir.join(&file.scene),
             calibrated_path: file.calibrated.as_ref().map(|c| dir.join(c)),
@@ -300,6 +366,49 @@ impl Quantity {
             Quantity::P2pVelocity => "p2p_velocity",
         }
     }
+}
+
+fn check_explain(e: &ExplainSpec, points: &[Point]) -> Result<(), (String, String)> {
+    let labels: Vec<&str> = points.iter().map(|p| p.label.as_str()).collect();
+    for (key, label) in [
+        ("explain.point", Some(&e.point)),
+        ("explain.reference", e.reference.as_ref()),
+    ] {
+        if let Some(l) = label {
+            if !labels.contains(&l.as_str()) {
+                return Err((
+                    key.into(),
+                    format!("\"{l}\" is not a point's label; the labels are {labels:?}"),
+                ));
+            }
+        }
+    }
+    if e.candidates.is_empty() {
+        return Err((
+            "explain.candidate".into(),
+            "at least one [[explain.candidate]]".into(),
+        ));
+    }
+    for (i, c) in e.candidates.iter().enumerate() {
+        let key = |k: &str| format!("explain.candidate[{i}].{k}");
+        if c.keys.is_empty() {
+            return Err((key("keys"), "at least one scene key".into()));
+        }
+        let [a, b] = c.range;
+        if !(a.is_finite() && b.is_finite() && a != b && c.nominal.is_finite()) {
+            return Err((
+                key("range"),
+                "[from, to]: two different finite numbers, and a finite nominal".into(),
+            ));
+        }
+        if !(c.plausible.is_finite() && c.plausible > 0.0) {
+            return Err((
+                key("plausible"),
+                "a deviation > 0 from nominal, in the keys' unit".into(),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn check_point(p: &Point, i: usize, procedure: Procedure) -> Result<(), (String, String)> {

@@ -77,6 +77,8 @@ pub fn engine_setup_with_tips(
         gravity,
         contact_angle: (scene.device == DeviceKind::Stage).then_some(scene.stage.contact_angle),
         payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
+        com_offset: scene.imperfections.com_offset,
+        sphere_height: scene.imperfections.sphere_height.clone(),
         preload: preload_forces(scene),
         settle_time: e.settle_time,
         release: false,
@@ -144,14 +146,12 @@ impl TipPlan {
                 }
             })
             .collect();
-        let cross = match plan.plant.coupling {
+        // The stacks couple as built (imperfections.coupling), whatever
+        // the design assumed.
+        let actual = voltage::actuator_plant(&super::actual_plant(scene), path)?;
+        let cross = match actual.coupling {
             Coupling::None => vec![None; played.len()],
-            _ => plan
-                .plant
-                .cross_motion(&played)
-                .into_iter()
-                .map(Some)
-                .collect(),
+            _ => actual.cross_motion(&played).into_iter().map(Some).collect(),
         };
         Ok(TipPlan {
             modes,

@@ -78,6 +78,16 @@ pub fn stage_params(scene: &Scene) -> Result<StageParams, WaveformError> {
         tilt: scene.track.tilt,
         contact_angle: scene.stage.contact_angle,
         preload: scene.stage.preload,
+        com_offset_y: scene.imperfections.com_offset[1],
+        stack_spacing: scene.stage.stack_spacing,
+        friction_scale: match scene
+            .engine
+            .as_ref()
+            .and_then(|e| e.friction_scale.as_deref())
+        {
+            Some([a, b, ..]) => [*a, *b],
+            _ => [1.0, 1.0],
+        },
         drive: drive_waveform(scene)?,
         phase: scene.drive.phase,
     })
@@ -126,6 +136,7 @@ pub fn actual_plant(scene: &Scene) -> Scene {
     plant.tripod.leg.k3 *= m.gain[0];
     for i in 0..2 {
         plant.stage.stack.omega[i] *= m.omega_scale[i];
+        plant.voltage.coupling[i] += m.coupling[i];
     }
     // One shared dc_gain in the schema: the mismatch enters through each
     // stack's model (see voltage::stack_model).
@@ -138,7 +149,7 @@ pub fn actual_plant(scene: &Scene) -> Scene {
 /// The voltages as the actuators receive them: actuator 2's input late by
 /// `imperfections.phase_error` periods, and clipped by the amplifier's
 /// output limits.
-pub(crate) fn actual_inputs(plant: &Scene, inputs: &[VoltageInput]) -> Vec<VoltageInput> {
+pub fn actual_inputs(plant: &Scene, inputs: &[VoltageInput]) -> Vec<VoltageInput> {
     let m = &plant.imperfections;
     inputs
         .iter()

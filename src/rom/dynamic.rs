@@ -482,9 +482,21 @@ impl ModalSystem {
         let mut segments = Vec::new();
         let mut rejects = 0usize;
         let mut stuck_switches = 0usize;
+        let mut stepped_through = 0usize;
         while t < t_end {
+            // A contact chattering at a tangency (switches that do not
+            // advance time: μ_s = μ_k at a break-away, or a clipped stack
+            // standing still) is stepped through: one short step without
+            // switch location, after which every state is resolved afresh.
+            // The step is 1e-6 of a period, where the competing states
+            // differ by rounding.
+            let chatter = stuck_switches >= 3;
             let limit = (t_end - t).min(self.next_discontinuity(t) - t).min(h_max);
-            let h_try = h.min(limit);
+            let h_try = if chatter {
+                h.min(limit).min(1e-6 * period)
+            } else {
+                h.min(limit)
+            };
             let f = |tt: f64, xx: &State| self.rates(&states, tt, xx).dx;
             let step = dopri5_step(&f, t, &x, h_try);
             let err = error_norm(&step, &x, &atol, rtol, &active);
@@ -503,7 +515,13 @@ impl ModalSystem {
                 continue;
             }
             rejects = 0;
-            let (h_done, x_new, switched) = self.locate_switch(&states, t, &x, h_try, step.x);
+            let (h_done, x_new, switched) = if chatter {
+                stepped_through += 1;
+                (h_try, step.x, true)
+            } else {
+                stepped_through = 0;
+                self.locate_switch(&states, t, &x, h_try, step.x)
+            };
             segments.push(self.segment(&states, t, &x, h_done, &x_new));
             t += h_done;
             x = x_new;
@@ -515,10 +533,10 @@ impl ModalSystem {
                 } else {
                     0
                 };
-                if stuck_switches > 100 {
+                if stepped_through > 10_000 {
                     return Err(IntegrationError::Stalled {
                         time: t,
-                        events: stuck_switches,
+                        events: stepped_through,
                     });
                 }
             }

@@ -26,6 +26,13 @@ pub struct StageParams {
     /// Vertical load carried by each actuator, N; `None` shares the stage's
     /// weight normal to the track equally, `M g cos θ / 2`.
     pub preload: Option<[f64; 2]>,
+    /// Offset of the stage's centre of mass along y from midway between
+    /// the stacks, m (moves weight onto stack 2 when positive).
+    pub com_offset_y: f64,
+    /// Distance between the stacks along y, m (stack 1 at −s/2).
+    pub stack_spacing: f64,
+    /// Multiplies μ_s and μ_k at each stack's contacts (wear; 1 = new).
+    pub friction_scale: [f64; 2],
     /// Drive of actuator 1 (tip position relative to the base).
     pub drive: Waveform,
     /// Phase of actuator 2 in periods: `ẏ₂(t) = ẏ₁(t + φT)`.
@@ -33,11 +40,23 @@ pub struct StageParams {
 }
 
 impl StageParams {
-    /// Vertical load on each actuator, N.
+    /// Vertical load on each actuator, N: the preload (or half the weight
+    /// normal to the track each), with the weight re-shared by the lever
+    /// rule when the centre of mass is off centre.
     pub fn loads(&self) -> [f64; 2] {
-        self.preload
-            .unwrap_or([0.5 * self.mass * GRAVITY * self.tilt.cos(); 2])
+        let weight = self.mass * GRAVITY * self.tilt.cos();
+        lever_loads(self.preload, weight, self.com_offset_y, self.stack_spacing)
     }
+}
+
+/// The vertical loads on stacks 1 and 2 (at y = ∓s/2), N: `preload` (or
+/// half the `weight` each) with the weight's share moved by the lever rule
+/// when the centre of mass sits `com_offset_y` from midway (m, toward
+/// stack 2 when positive) over the stack spacing `s` (m).
+pub fn lever_loads(preload: Option<[f64; 2]>, weight: f64, com_offset_y: f64, s: f64) -> [f64; 2] {
+    let shift = weight * com_offset_y / s;
+    let base = preload.unwrap_or([0.5 * weight; 2]);
+    [base[0] - shift, base[1] + shift]
 }
 
 /// The wedge factor `1 / sin γ_c` by which the groove multiplies the friction
@@ -52,11 +71,12 @@ pub fn stage_system(p: &StageParams) -> FrictionSystem {
     let contacts = tips
         .iter()
         .zip(p.loads())
-        .map(|(tip, load)| Contact {
+        .zip(p.friction_scale)
+        .map(|((tip, load), scale)| Contact {
             tip: *tip,
             normal_load: load * wedge_factor(p.contact_angle),
-            mu_k: p.mu_k,
-            mu_s: p.mu_s,
+            mu_k: p.mu_k * scale,
+            mu_s: p.mu_s * scale,
         })
         .collect();
     FrictionSystem {

@@ -68,7 +68,14 @@ pub fn load_scene(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
 pub fn parse_scene(text: &str, path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
     let mut tree = with_base(parse_tree(text, path)?, path, 0)?;
     for arg in sets {
-        apply_set(&mut tree, arg, path)?;
+        if let Err(e) = apply_set(&mut tree, arg, path) {
+            // An element of an array the scene leaves at its default (e.g.
+            // `imperfections.gain[1]`): write the default array, then set.
+            if !fill_default_array(&mut tree, arg, path) {
+                return Err(e);
+            }
+            apply_set(&mut tree, arg, path)?;
+        }
     }
     let scene = typed(tree, path)?;
     scene.validate(path)?;
@@ -190,6 +197,49 @@ pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneEr
     Ok(())
 }
 
+/// For `--set a.b.name[i]=v` where the scene has no `a.b.name`: put the
+/// schema's default array there (from the scene typed so far). False when
+/// the key is no element or the array has no default (an optional one).
+fn fill_default_array(tree: &mut Value, arg: &str, path: &Path) -> bool {
+    let Some((key, _)) = arg.split_once('=') else {
+        return false;
+    };
+    let parts: Vec<&str> = key.trim().split('.').collect();
+    let Some((name, _)) = parts.last().and_then(|p| element_key(p)) else {
+        return false;
+    };
+    let Some(full) = typed(tree.clone(), path)
+        .ok()
+        .and_then(|scene| Value::try_from(&scene).ok())
+    else {
+        return false;
+    };
+    let sections = &parts[..parts.len() - 1];
+    let default = sections
+        .iter()
+        .try_fold(&full, |node, part| node.get(*part))
+        .and_then(|node| node.get(name))
+        .filter(|v| v.is_array())
+        .cloned();
+    let Some(default) = default else { return false };
+    let mut node = tree;
+    for part in sections {
+        let Some(table) = node.as_table_mut() else {
+            return false;
+        };
+        node = table
+            .entry(part.to_string())
+            .or_insert_with(|| Value::Table(Default::default()));
+    }
+    match node.as_table_mut() {
+        Some(table) => {
+            table.insert(name.to_string(), default);
+            true
+        }
+        None => false,
+    }
+}
+
 /// `name[i]` → (`name`, i).
 fn element_key(part: &str) -> Option<(&str, usize)> {
     let (name, rest) = part.split_once('[')?;
@@ -201,7 +251,7 @@ fn not_an_array(path: &Path, key: &str) -> SceneError {
     SceneError::Schema {
         path: path.to_path_buf(),
         key: key.to_string(),
-        message: "an element can be set only in an array the scene already has: set the whole array first (e.g. --set \"engine.friction_scale=[1.0, 1.0]\")".into(),
+        message: "an element can be set only in an array the scene has or the schema gives a default: set the whole array first (e.g. --set \"engine.friction_scale=[1.0, 1.0]\")".into(),
     }
 }
 

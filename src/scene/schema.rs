@@ -107,6 +107,30 @@ pub struct Imperfections {
     /// voltages (saturation); omitted = none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub amplifier_limit: Option<[f64; 2]>,
+    /// Coupling between the stacks that the feedforward does not know of
+    /// [Δκ₁₂, Δκ₂₁], added to `voltage.coupling` in the plant (parametric
+    /// coupling `G_ij = κ_ij (w/ω_j)² G_jj`; not with a measured
+    /// `voltage.frf`), –.
+    pub coupling: [f64; 2],
+    /// Offset [x, y] of the moving body's centre of mass from where the
+    /// model puts it, m, in the body's horizontal plane (y along the
+    /// motion). The 3-D engine moves the body's centre of mass; model B
+    /// shares the weight between the stacks by the lever rule over
+    /// `stage.stack_spacing` (x has no first-order effect there: a stack's
+    /// two flank contacts carry the load between them). Tripod ROM: no
+    /// effect (its legs are lumped into one contact).
+    pub com_offset: [f64; 2],
+    /// Height error of each tip sphere (wear), m, positive = taller, in the
+    /// model's order (grouped by actuator, each tip's spheres as the URDF
+    /// lists its collisions). 3-D engine only: the stage's four spheres on
+    /// the groove's two flanks constrain four of its six degrees of freedom
+    /// independently, so height errors move the stage (pitch, roll,
+    /// height) and leave each stack's load — model B's friction capacity —
+    /// unchanged (tested to 1 %; the roll moves ~0.6 % between a stack's
+    /// two flanks per 20 µm); the tripod's three legs are statically
+    /// determinate, so they tilt the body. Omitted = none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sphere_height: Option<Vec<f64>>,
 }
 
 impl Default for Imperfections {
@@ -116,6 +140,9 @@ impl Default for Imperfections {
             omega_scale: [1.0, 1.0],
             phase_error: 0.0,
             amplifier_limit: None,
+            coupling: [0.0, 0.0],
+            com_offset: [0.0, 0.0],
+            sphere_height: None,
         }
     }
 }
@@ -195,7 +222,8 @@ pub struct Engine {
     /// Write every N-th step to the CSV time series.
     #[serde(default = "default_log_every")]
     pub log_every: usize,
-    /// Wear: friction multiplier per actuator (1 = new).
+    /// Wear: friction multiplier per actuator (1 = new); model B (the
+    /// stage's ROM) applies it too.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub friction_scale: Option<Vec<f64>>,
     /// Wear: sphere-radius multiplier per actuator (1 = new).
@@ -385,6 +413,10 @@ pub struct Stage {
     pub input: InputName,
     /// First resonance of each stack (MODEL §1B).
     pub stack: Stack,
+    /// Distance between the two stacks along y, m (the URDF's stack
+    /// mounts, ±6 mm): the lever over which model B shares the weight when
+    /// the centre of mass is off (`imperfections.com_offset`).
+    pub stack_spacing: f64,
 }
 
 impl Default for Stage {
@@ -396,6 +428,7 @@ impl Default for Stage {
             tip: TipMode::Kinematic,
             input: InputName::Optimal,
             stack: Stack::default(),
+            stack_spacing: 0.012,
         }
     }
 }

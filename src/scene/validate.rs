@@ -468,14 +468,62 @@ impl Scene {
                 "sampled inputs (voltage.dac_rate > 0): a continuous input cannot be clipped",
             )?;
         }
+        self.validate_placement(c)?;
         if !m.is_ideal() && !self.voltage_driven() {
-            let ok =
-                m.gain == [1.0, 1.0] && m.omega_scale == [1.0, 1.0] && m.amplifier_limit.is_none();
+            let ok = m.gain == [1.0, 1.0]
+                && m.omega_scale == [1.0, 1.0]
+                && m.amplifier_limit.is_none()
+                && m.coupling == [0.0, 0.0];
             c.check(
                 "imperfections",
                 0.0,
                 ok || self.voltage_driven(),
-                "gain, omega_scale and amplifier_limit act on voltage-driven tips (tip = \"voltage\")",
+                "gain, omega_scale, amplifier_limit and coupling act on voltage-driven tips (tip = \"voltage\")",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Centre-of-mass offset and sphere height errors: finite, and the
+    /// stage still resting on both stacks.
+    fn validate_placement(&self, c: &Checker) -> Result<(), SceneError> {
+        let m = &self.imperfections;
+        for (i, k) in m.coupling.iter().enumerate() {
+            let key = format!("imperfections.coupling[{i}]");
+            c.check(&key, *k, k.abs() <= 1.0, "a coupling change within ±1")?;
+        }
+        if m.coupling != [0.0, 0.0] {
+            c.check(
+                "imperfections.coupling",
+                0.0,
+                self.voltage.frf.is_none(),
+                "parametric coupling only: with a measured voltage.frf the plant's coupling is the table",
+            )?;
+        }
+        for (i, x) in m.com_offset.iter().enumerate() {
+            let key = format!("imperfections.com_offset[{i}]");
+            c.check(&key, *x, x.abs() < 0.1, "an offset within ±0.1 m")?;
+        }
+        for (i, h) in m.sphere_height.iter().flatten().enumerate() {
+            let key = format!("imperfections.sphere_height[{i}]");
+            c.check(
+                &key,
+                *h,
+                h.abs() < 0.01,
+                "a height error within ±0.01 m (and below the sphere's radius)",
+            )?;
+        }
+        if self.device == DeviceKind::Stage {
+            let s = &self.stage;
+            c.positive("stage.stack_spacing", s.stack_spacing, "m")?;
+            let weight = s.mass * crate::rom::GRAVITY * self.track.tilt.cos();
+            let loads =
+                crate::rom::stage::lever_loads(s.preload, weight, m.com_offset[1], s.stack_spacing);
+            c.check(
+                "imperfections.com_offset[1]",
+                m.com_offset[1],
+                loads.iter().all(|&p| p >= 0.0),
+                &format!("an offset that leaves both stacks loaded (loads {:.3e}, {:.3e} N; the lever is stage.stack_spacing = {} m)", loads[0], loads[1], s.stack_spacing),
             )?;
         }
         Ok(())

@@ -653,7 +653,28 @@ pub fn write_calibration(
     std::fs::write(&scene, calibrated_scene(exp, cal, dir)?).map_err(io)?;
     let md = dir.join("calibration.md");
     std::fs::write(&md, markdown(exp, cal, rerun_3d)).map_err(io)?;
-    Ok(vec![json, md, scene])
+    let data: Vec<(f64, f64)> = cal
+        .residuals
+        .iter()
+        .map(|r| (r.measured, r.sigma))
+        .collect();
+    let model = cal.residuals.iter().map(|r| r.model).collect();
+    let position = cal.residuals.iter().any(|r| r.label.contains(" y("));
+    let figures = super::plot::write_data_figure(
+        &dir.join("calibration"),
+        &format!("{}: measured against the calibrated model", cal.experiment),
+        if position {
+            ("measured position (mm)", 1e3)
+        } else {
+            ("measured velocity (mm/s)", 1e3)
+        },
+        &data,
+        &[("calibrated model".into(), model)],
+    )
+    .map_err(|e| JobError::Engine(e.to_string()))?;
+    let mut out = vec![json, md, scene];
+    out.extend(figures);
+    Ok(out)
 }
 
 fn markdown(
@@ -699,6 +720,7 @@ fn markdown(
             r.label, r.measured, r.sigma, r.model, r.residual_sigma
         );
     }
+    s += "\n![data and calibrated model](calibration.png)\n";
     s += "\n## Correlations\n\n| | ";
     s += &cal
         .fitted

@@ -11,6 +11,7 @@
 
 pub mod calibrate;
 pub mod compare;
+pub mod explain;
 pub mod grid;
 pub mod merge;
 pub mod plot;

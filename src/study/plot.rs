@@ -175,12 +175,13 @@ where
         .draw()?;
     for (name, colour, points) in lines {
         let colour = *colour;
-        chart
-            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?
-            .label(name.as_str())
-            .legend(move |(x, y)| {
+        let series = chart.draw_series(LineSeries::new(points.clone(), colour.stroke_width(2)))?;
+        // An unnamed line (e.g. the lower edge of a band) has no legend entry.
+        if !name.is_empty() {
+            series.label(name.as_str()).legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
+        }
         if markers {
             chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
         }
@@ -201,12 +202,21 @@ pub fn write_line_figure(
     title: &str,
     panels: &[(String, String, Vec<Line>)],
 ) -> Result<Vec<PathBuf>, StudyError> {
-    save(&LineFigure { title, panels }, stem)
+    save(
+        &LineFigure {
+            title,
+            panels,
+            markers: false,
+        },
+        stem,
+    )
 }
 
 struct LineFigure<'a> {
     title: &'a str,
     panels: &'a [(String, String, Vec<Line>)],
+    /// A dot at every point.
+    markers: bool,
 }
 
 impl Figure for LineFigure<'_> {
@@ -221,7 +231,7 @@ impl Figure for LineFigure<'_> {
             .iter()
             .zip(self.panels)
         {
-            line_panel(a, x, y, lines, false)?;
+            line_panel(a, x, y, lines, self.markers)?;
         }
         area.present()?;
         Ok(())
@@ -477,4 +487,67 @@ where
         .draw()?;
     root.present()?;
     Ok(())
+}
+
+/// Write the figure of measured data against model predictions at
+/// `stem`.png/.svg: the data with ±σ bands and each model (name and one
+/// prediction per datum, NaN where it has none) against the datum's
+/// index, and below it each model's residuals in σ. Calibration and
+/// validation reports use it.
+pub fn write_data_figure(
+    stem: &Path,
+    title: &str,
+    unit: (&str, f64),
+    data: &[(f64, f64)],
+    models: &[(String, Vec<f64>)],
+) -> Result<Vec<PathBuf>, StudyError> {
+    use plotters::style::{Palette, Palette99};
+    let (unit_name, scale) = unit;
+    let index = |k: usize| k as f64 + 1.0;
+    let band = |sign: f64| -> Vec<(f64, f64)> {
+        data.iter()
+            .enumerate()
+            .map(|(k, (v, s))| (index(k), (v + sign * s) * scale))
+            .collect()
+    };
+    let grey = RGBColor(150, 150, 150);
+    let mut values: Vec<Line> = vec![
+        ("measured".into(), BLACK, band(0.0)),
+        ("measured ± σ".into(), grey, band(1.0)),
+        (String::new(), grey, band(-1.0)),
+    ];
+    let mut residuals: Vec<Line> = Vec::new();
+    for (k, (name, predicted)) in models.iter().enumerate() {
+        let c = Palette99::pick(k).to_rgba();
+        let colour = RGBColor(c.0, c.1, c.2);
+        let finite = |f: &dyn Fn(usize, f64) -> f64| -> Vec<(f64, f64)> {
+            predicted
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.is_finite())
+                .map(|(j, p)| (index(j), f(j, *p)))
+                .collect()
+        };
+        values.push((name.clone(), colour, finite(&|_, p| p * scale)));
+        residuals.push((
+            name.clone(),
+            colour,
+            finite(&|j, p| (p - data[j].0) / data[j].1),
+        ));
+    }
+    save(
+        &LineFigure {
+            title,
+            panels: &[
+                (
+                    "datum (order of the report's table)".into(),
+                    unit_name.into(),
+                    values,
+                ),
+                ("datum".into(), "(model − measured) / σ".into(), residuals),
+            ],
+            markers: true,
+        },
+        stem,
+    )
 }

@@ -83,12 +83,14 @@ fn edit(variant: Variant) -> impl Fn(&mut Scene) + Sync {
                     }
                 }
             }
-            // Tips on the waveform have no voltage gain, frequency or
-            // amplifier; the timing error stays.
+            // Tips on the waveform have no voltage gain, frequency,
+            // amplifier or stack coupling; the timing error and the
+            // placement (centre of mass, sphere heights) stay.
             let m = &mut s.imperfections;
             m.gain = [1.0; 2];
             m.omega_scale = [1.0; 2];
             m.amplifier_limit = None;
+            m.coupling = [0.0; 2];
         }
         Variant::VoltageRomEqualMu => s.friction.mu_s = s.friction.mu_k,
         _ => {}
@@ -231,7 +233,35 @@ pub fn write_validation(reports: &[ExperimentReport], dir: &Path) -> std::io::Re
     )?;
     let md = dir.join("validation.md");
     std::fs::write(&md, markdown(reports))?;
-    Ok(vec![json, md])
+    let mut out = vec![json, md];
+    for r in reports {
+        out.extend(figure(r, dir)?);
+    }
+    Ok(out)
+}
+
+/// `validation_<experiment>.png/.svg`: the data and every variant that ran.
+fn figure(r: &ExperimentReport, dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let data: Vec<(f64, f64)> = r.data.iter().map(|(_, v, s)| (*v, *s)).collect();
+    let models: Vec<(String, Vec<f64>)> = r
+        .variants
+        .iter()
+        .filter(|v| v.error.is_none())
+        .map(|v| (v.label.clone(), v.predicted.clone()))
+        .collect();
+    let unit = if r.data.iter().all(|(l, _, _)| l.contains("velocity")) {
+        ("measured velocity (mm/s)", 1e3)
+    } else {
+        ("measured position (mm)", 1e3)
+    };
+    super::plot::write_data_figure(
+        &dir.join(format!("validation_{}", r.name)),
+        &format!("{}: measured against the model variants", r.name),
+        unit,
+        &data,
+        &models,
+    )
+    .map_err(|e| std::io::Error::other(e.to_string()))
 }
 
 fn markdown(reports: &[ExperimentReport]) -> String {
@@ -280,6 +310,7 @@ fn markdown(reports: &[ExperimentReport]) -> String {
                     .join(", ")
             );
         }
+        s += &format!("\n![{0}: data and variants](validation_{0}.png)\n", r.name);
         let with_predictions: Vec<&VariantResult> = r
             .variants
             .iter()
