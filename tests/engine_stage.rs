@@ -236,7 +236,7 @@ fn sphere_loads(sets: &[&str]) -> (Vec<f64>, piezostep::engine::StepRecord) {
     .iter()
     .map(|n| c.iter().find(|c| c.name == *n).unwrap().mean_normal_force)
     .collect();
-    (loads, r.run.records.last().unwrap().clone())
+    (loads, *r.run.records.last().unwrap())
 }
 
 #[test]

@@ -112,13 +112,12 @@ fn the_lab_velocity_estimator_on_a_sine_has_its_exact_gain_and_lag() {
     let n = 2000;
     let y: Vec<f64> = (0..n).map(|k| (w * k as f64 * h).sin()).collect();
     let v = low_pass_velocity(&y, h, 100e3);
-    for k in 10..n {
+    for (k, vk) in v.iter().enumerate().skip(10) {
         // sin(ωt) = Re(−i e^{iωt}): v_k = Re(R · iω · (−i) e^{iωt_k}).
         let exact = (r * w * rustfft::num_complex::Complex::from_polar(1.0, w * k as f64 * h)).re;
         assert!(
-            (v[k] - exact).abs() < 1e-9 * w,
-            "sample {k}: {} vs {exact}",
-            v[k]
+            (vk - exact).abs() < 1e-9 * w,
+            "sample {k}: {vk} vs {exact}"
         );
     }
     // What that means: unit gain to 2e-4, and a lag of half a sample. The

@@ -161,12 +161,15 @@ pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentRepo
         .collect()
 }
 
+/// A variant's predicted data and its predictions without data.
+type Outcome = (Vec<f64>, Vec<(String, f64)>);
+
 fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
     let scene_path = match variant {
         Variant::Calibrated => exp.calibrated_path.clone().expect("applies() checked"),
         _ => exp.scene_path.clone(),
     };
-    let outcome = (|| -> Result<(Vec<f64>, Vec<(String, f64)>), JobError> {
+    let outcome = (|| -> Result<Outcome, JobError> {
         let e = edit(variant);
         let points = predict(
             exp,
