@@ -115,10 +115,7 @@ fn the_lab_velocity_estimator_on_a_sine_has_its_exact_gain_and_lag() {
     for (k, vk) in v.iter().enumerate().skip(10) {
         // sin(ωt) = Re(−i e^{iωt}): v_k = Re(R · iω · (−i) e^{iωt_k}).
         let exact = (r * w * rustfft::num_complex::Complex::from_polar(1.0, w * k as f64 * h)).re;
-        assert!(
-            (vk - exact).abs() < 1e-9 * w,
-            "sample {k}: {vk} vs {exact}"
-        );
+        assert!((vk - exact).abs() < 1e-9 * w, "sample {k}: {vk} vs {exact}");
     }
     // What that means: unit gain to 2e-4, and a lag of half a sample. The
     // stages settle within one sample (e^{−ω_c h} = 3.5e-6), so their own

@@ -468,6 +468,18 @@ impl Scene {
                 "sampled inputs (voltage.dac_rate > 0): a continuous input cannot be clipped",
             )?;
         }
+        for (i, k) in m.coupling.iter().enumerate() {
+            let key = format!("imperfections.coupling[{i}]");
+            c.check(&key, *k, k.abs() <= 1.0, "a coupling change within ±1")?;
+        }
+        if m.coupling != [0.0, 0.0] {
+            c.check(
+                "imperfections.coupling",
+                0.0,
+                self.voltage.frf.is_none(),
+                "parametric coupling only: with a measured voltage.frf the plant's coupling is the table",
+            )?;
+        }
         self.validate_placement(c)?;
         if !m.is_ideal() && !self.voltage_driven() {
             let ok = m.gain == [1.0, 1.0]
@@ -488,18 +500,6 @@ impl Scene {
     /// stage still resting on both stacks.
     fn validate_placement(&self, c: &Checker) -> Result<(), SceneError> {
         let m = &self.imperfections;
-        for (i, k) in m.coupling.iter().enumerate() {
-            let key = format!("imperfections.coupling[{i}]");
-            c.check(&key, *k, k.abs() <= 1.0, "a coupling change within ±1")?;
-        }
-        if m.coupling != [0.0, 0.0] {
-            c.check(
-                "imperfections.coupling",
-                0.0,
-                self.voltage.frf.is_none(),
-                "parametric coupling only: with a measured voltage.frf the plant's coupling is the table",
-            )?;
-        }
         for (i, x) in m.com_offset.iter().enumerate() {
             let key = format!("imperfections.com_offset[{i}]");
             c.check(&key, *x, x.abs() < 0.1, "an offset within ±0.1 m")?;

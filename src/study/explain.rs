@@ -396,9 +396,7 @@ pub fn write_explanation(x: &Explanation, dir: &Path) -> Result<Vec<PathBuf>, Jo
 }
 
 fn figure(x: &Explanation, dir: &Path) -> Result<Vec<PathBuf>, super::StudyError> {
-    use super::plot::{write_line_figure, Line};
-    use plotters::style::{Color, Palette, Palette99};
-    let palette = Palette99::pick;
+    use super::plot::{series_colour, write_line_figure, Line};
     let mut lines: Vec<Line> = x
         .candidates
         .iter()
@@ -409,9 +407,7 @@ fn figure(x: &Explanation, dir: &Path) -> Result<Vec<PathBuf>, super::StudyError
                 .iter()
                 .map(|&(v, q)| ((v - c.nominal).abs() / c.plausible, q * 1e3))
                 .collect();
-            let colour = palette(k).to_rgba();
-            let rgb = plotters::style::RGBColor(colour.0, colour.1, colour.2);
-            (c.name.clone(), rgb, pts)
+            (c.name.clone(), series_colour(k), pts)
         })
         .collect();
     let reach = lines

@@ -489,6 +489,12 @@ where
     Ok(())
 }
 
+/// The `k`-th colour of a figure's series (plotters' 99-colour palette).
+pub fn series_colour(k: usize) -> RGBColor {
+    let c = Palette99::pick(k).to_rgba();
+    RGBColor(c.0, c.1, c.2)
+}
+
 /// Write the figure of measured data against model predictions at
 /// `stem`.png/.svg: the data with ±σ bands and each model (name and one
 /// prediction per datum, NaN where it has none) against the datum's
@@ -501,7 +507,6 @@ pub fn write_data_figure(
     data: &[(f64, f64)],
     models: &[(String, Vec<f64>)],
 ) -> Result<Vec<PathBuf>, StudyError> {
-    use plotters::style::{Palette, Palette99};
     let (unit_name, scale) = unit;
     let index = |k: usize| k as f64 + 1.0;
     let band = |sign: f64| -> Vec<(f64, f64)> {
@@ -518,8 +523,7 @@ pub fn write_data_figure(
     ];
     let mut residuals: Vec<Line> = Vec::new();
     for (k, (name, predicted)) in models.iter().enumerate() {
-        let c = Palette99::pick(k).to_rgba();
-        let colour = RGBColor(c.0, c.1, c.2);
+        let colour = series_colour(k);
         let finite = |f: &dyn Fn(usize, f64) -> f64| -> Vec<(f64, f64)> {
             predicted
                 .iter()
