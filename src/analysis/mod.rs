@@ -8,6 +8,7 @@ pub mod scanning;
 pub mod sensitivity;
 pub mod series;
 pub mod settling;
+pub mod shooting;
 pub mod steady;
 pub mod sticking;
 
@@ -15,5 +16,5 @@ pub use metrics::{cycle_metrics, CycleMetrics};
 pub use poincare::{poincare_map, shifted_maps, PoincareMap};
 pub use sensitivity::{steady_state_error, SensitivityEntry};
 pub use settling::{settling, settling_estimate, Settling};
-pub use steady::{from_rest, SteadyState};
+pub use steady::{from_rest, steady_state, Approach, SteadyState};
 pub use sticking::{sticking_sets, StickingSets};

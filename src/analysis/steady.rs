@@ -1,12 +1,16 @@
 //! Steady-state detection: run from rest and find the first drive cycle that
 //! repeats the previous one to a tolerance.
 
-use crate::rom::{Device, IntegrationError, Trajectory};
+use super::shooting::{self, ShootingSpec, ShotOrbit};
+use crate::rom::dynamic::ModalSystem;
+use crate::rom::{Device, FrictionSystem, IntegrationError, Trajectory};
 
 /// A run from rest and where its periodic steady state begins.
 #[derive(Clone, Debug)]
 pub struct SteadyState {
-    /// The run from rest, `t ∈ [0, cycles · T]`.
+    /// The run from rest, `t ∈ [0, cycles · T]`; with
+    /// [`Approach::Shooting`], only its last cycles (at least the one
+    /// before the steady cycle, the steady cycle and two after it).
     pub trajectory: Trajectory,
     /// Start time of the steady cycle, s (a multiple of the period).
     pub cycle_start: f64,
@@ -16,7 +20,30 @@ pub struct SteadyState {
     pub converged: bool,
     /// Index (1-based) of the steady cycle.
     pub cycle_index: usize,
+    /// The orbit Newton shooting found, when [`Approach::Shooting`] was
+    /// asked for and succeeded (the run from rest then stops at the cycle
+    /// shooting started from, and the steady cycle follows it).
+    pub shooting: Option<ShotOrbit>,
 }
+
+/// How the steady cycle is reached.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Approach {
+    /// Cycle after cycle from rest: the whole settling transient is run.
+    FromRest,
+    /// From rest until two cycles agree within [`SHOOT_BELOW`] of the
+    /// tip-velocity range, then Newton shooting on the period map
+    /// ([`super::shooting`]) for devices with voltage-driven tips; if it
+    /// fails (no convergence, an unstable orbit, or a cycle that does not
+    /// repeat to the tolerance), the run from rest goes on.
+    Shooting,
+}
+
+/// Cycle-to-cycle distance (relative to the tip-velocity range) below which
+/// [`Approach::Shooting`] starts Newton's method: the transients of the
+/// tripod's stick/slip pattern have died out there (above it, runs from
+/// rest were seen to jump between patterns).
+pub const SHOOT_BELOW: f64 = 1e-3;
 
 impl SteadyState {
     /// Body velocity at time `s` into the steady cycle.
@@ -49,11 +76,24 @@ pub fn from_rest(
     tolerance: f64,
     samples: usize,
 ) -> Result<SteadyState, IntegrationError> {
+    steady_state(device, max_cycles, tolerance, samples, Approach::FromRest)
+}
+
+/// [`from_rest`] with the [`Approach`] chosen: the same steady cycle (to
+/// the tolerance), found faster by [`Approach::Shooting`] when only the
+/// steady cycle is wanted (no settling from rest).
+pub fn steady_state(
+    device: &Device,
+    max_cycles: usize,
+    tolerance: f64,
+    samples: usize,
+    approach: Approach,
+) -> Result<SteadyState, IntegrationError> {
     let loops = device.loop_periods();
     let period = device.period() * loops as f64;
     let samples = samples * loops;
     let max_cycles = (max_cycles / loops).max(3);
-    let trajectory = run_until_steady(
+    let (trajectory, outcome) = run_until_steady(
         device,
         max_cycles,
         period,
@@ -67,73 +107,149 @@ pub fn from_rest(
             )
         },
         tolerance,
+        approach,
     )?;
-    let (lo, hi) = device.system().tip_velocity_range();
-    let scale = (hi - lo).max(f64::MIN_POSITIVE);
-    let mut steady = (max_cycles, false);
-    let available = ((trajectory.t_end() / period).round() as usize).min(max_cycles);
-    for k in 2..=available {
-        let d = cycle_distance(
-            &trajectory,
-            (k - 2) as f64 * period,
-            (k - 1) as f64 * period,
-            period,
-            samples,
-        );
-        if d <= tolerance * scale {
-            steady = (k, true);
-            break;
-        }
-    }
+    // Cycle `k` spans [(k − 1) T, k T].
+    let (cycle_index, converged, shooting) = match outcome {
+        Outcome::Steady(k) => (k, true, None),
+        Outcome::Unsteady => (max_cycles, false, None),
+        Outcome::Shot(k, orbit) => (k, true, Some(orbit)),
+    };
     Ok(SteadyState {
-        cycle_start: (steady.0 - 1) as f64 * period,
+        cycle_start: (cycle_index - 1) as f64 * period,
         period,
-        converged: steady.1,
-        cycle_index: steady.0,
+        converged,
+        cycle_index,
         trajectory,
+        shooting,
     })
 }
 
-/// Run from rest for at most `max_cycles` cycles of `period`. A device with
-/// voltage-driven tips is run in chunks and stops one chunk after the first
-/// cycle within `tolerance` of its predecessor (`distance(tr, k)` compares
-/// cycles k − 1 and k): the legs need ~140 of the 400 cycles a tripod scene
-/// allows. Prescribed tips (exact, cheap) run the whole span in one piece.
+/// How a run from rest ended.
+enum Outcome {
+    /// Cycle `k` repeats cycle `k − 1` to the tolerance.
+    Steady(usize),
+    /// No cycle did within the cycles allowed.
+    Unsteady,
+    /// Cycle `k` is the orbit shooting found.
+    Shot(usize, ShotOrbit),
+}
+
+/// Run from rest for at most `max_cycles` cycles of `period` and find the
+/// first cycle within `tolerance` of its predecessor (`distance(tr, k)`
+/// compares cycles k − 1 and k). A device with voltage-driven tips is run
+/// in chunks and stops two cycles after that one (the shifted Poincaré
+/// maps read the tip state over two periods from the steady cycle's
+/// start): the legs need ~140 of the 400 cycles a tripod scene allows.
+/// Prescribed tips (exact, cheap) run the whole span in one piece.
+///
+/// With [`Approach::Shooting`] only the latest cycles of the run are kept,
+/// and the run may end in the orbit shooting found: the trajectory then
+/// starts one cycle before it.
 fn run_until_steady(
     device: &Device,
     max_cycles: usize,
     period: f64,
-    distance: impl Fn(&crate::rom::Trajectory, usize) -> f64,
+    distance: impl Fn(&Trajectory, usize) -> f64,
     tolerance: f64,
-) -> Result<crate::rom::Trajectory, IntegrationError> {
-    let end = max_cycles as f64 * period;
-    if matches!(device, Device::Prescribed(_)) {
-        return device.simulate(0.0, end, 0.0, None);
-    }
+    approach: Approach,
+) -> Result<(Trajectory, Outcome), IntegrationError> {
+    const CHUNK: usize = 8;
     let (lo, hi) = device.system().tip_velocity_range();
     let scale = (hi - lo).max(f64::MIN_POSITIVE);
-    const CHUNK: usize = 8;
-    let mut tr = device.simulate(0.0, (CHUNK.min(max_cycles)) as f64 * period, 0.0, None)?;
-    let mut done = CHUNK.min(max_cycles);
+    let modal = match device {
+        Device::Prescribed(_) => None,
+        Device::Voltage(m) => Some(&**m),
+    };
+    let mut done = if modal.is_some() {
+        CHUNK.min(max_cycles)
+    } else {
+        max_cycles
+    };
+    let mut tr = device.simulate(0.0, done as f64 * period, 0.0, None)?;
     let mut checked = 2;
-    // Two cycles past the steady one are kept (the shifted Poincaré maps
-    // read the tip state over two periods from the steady cycle's start).
+    let mut shoot = approach == Approach::Shooting && modal.is_some();
     let mut found: Option<usize> = None;
     loop {
+        let mut latest = f64::INFINITY;
         while found.is_none() && checked <= done {
-            if distance(&tr, checked) <= tolerance * scale {
+            latest = distance(&tr, checked);
+            if latest <= tolerance * scale {
                 found = Some(checked);
             }
             checked += 1;
         }
-        if done >= max_cycles || found.is_some_and(|k| done >= k + 2) {
-            return Ok(tr);
+        if let (true, None, Some(m)) = (shoot, found, modal) {
+            if latest <= SHOOT_BELOW * scale && done < max_cycles {
+                // One attempt: a failure goes on from rest.
+                shoot = false;
+                if let Some(shot) = shoot_at(m, &tr, done, period, scale, tolerance, &distance)? {
+                    return Ok(shot);
+                }
+            }
+        }
+        let finished = found.map_or(done >= max_cycles, |k| done >= (k + 2).min(max_cycles));
+        if finished {
+            let outcome = found.map_or(Outcome::Unsteady, Outcome::Steady);
+            return Ok((tr, outcome));
         }
         let next = (done + CHUNK).min(max_cycles);
         let t0 = done as f64 * period;
         let v0 = tr.state(t0).v;
         let more = device.simulate(t0, next as f64 * period, v0, Some(&tr))?;
+        if approach == Approach::Shooting && found.is_none() {
+            // Only the last cycle is compared with what comes next.
+            keep_from(&mut tr, t0 - period);
+        }
         tr.append(more);
         done = next;
     }
+}
+
+/// Drop the segments that end before `t`.
+fn keep_from(tr: &mut Trajectory, t: f64) {
+    let first = tr.segments.partition_point(|s| s.t1 <= t);
+    tr.segments.drain(..first);
+}
+
+/// Newton shooting from the end of cycle `done` of `tr`; the trajectory
+/// (that cycle, then three cycles of the orbit) if the orbit found repeats
+/// to `tolerance`.
+fn shoot_at(
+    m: &ModalSystem,
+    tr: &Trajectory,
+    done: usize,
+    period: f64,
+    scale: f64,
+    tolerance: f64,
+    distance: &impl Fn(&Trajectory, usize) -> f64,
+) -> Result<Option<(Trajectory, Outcome)>, IntegrationError> {
+    let spec = ShootingSpec {
+        t0: done as f64 * period,
+        period,
+        velocity_scale: scale,
+        deflection_scale: deflection_scale(m.system()),
+        residual: 0.1 * tolerance,
+    };
+    let start = shooting::state_at(m, tr, spec.t0);
+    let Some(orbit) = shooting::shoot(m, &spec, start)? else {
+        return Ok(None);
+    };
+    let cycles = shooting::run_from(m, &spec, &orbit.state, 3)?;
+    if distance(&cycles, done + 2) > tolerance * scale {
+        return Ok(None);
+    }
+    let mut out = tr.clone();
+    keep_from(&mut out, spec.t0 - period);
+    out.append(cycles);
+    Ok(Some((out, Outcome::Shot(done + 1, orbit))))
+}
+
+/// The largest tip amplitude of the device's waveforms, m.
+fn deflection_scale(system: &FrictionSystem) -> f64 {
+    system
+        .contacts
+        .iter()
+        .map(|c| c.tip.amplitude())
+        .fold(f64::MIN_POSITIVE, f64::max)
 }

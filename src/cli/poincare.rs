@@ -29,7 +29,7 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
     let bar = progress_bar(args, scene.analysis.poincare_shifts as u64);
     bar.set_message("poincare");
     let (device, _) = scene_device(&scene, &args.scene)?;
-    let (steady, _) = steady_metrics(&device, &scene)?;
+    let (steady, _) = steady_metrics(&device, &scene, crate::analysis::Approach::FromRest)?;
     let (maps, region) = maps(&device, &scene, &steady, points, || bar.inc(1))?;
     bar.finish_and_clear();
     let dir = output_dir(args, &name)?;

@@ -9,7 +9,8 @@ pub mod modes;
 pub mod voltage;
 
 use crate::analysis::{
-    self, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState, StickingSets,
+    self, Approach, CycleMetrics, PoincareMap, SensitivityEntry, Settling, SteadyState,
+    StickingSets,
 };
 use crate::piezo::{Coupling, SampledSignal};
 use crate::rom::dynamic::{ContactTip, ModalSystem, ModalTip, TipFrame};
@@ -306,13 +307,15 @@ impl RomReport {
 pub fn steady_metrics(
     device: &Device,
     scene: &Scene,
+    approach: Approach,
 ) -> Result<(SteadyState, CycleMetrics), JobError> {
     let sim = &scene.simulation;
-    let steady = analysis::from_rest(
+    let steady = analysis::steady_state(
         device,
         sim.max_cycles,
         sim.steady_tolerance,
         sim.samples_per_cycle,
+        approach,
     )?;
     let metrics = analysis::cycle_metrics(&steady.trajectory, steady.cycle_start, steady.period);
     Ok((steady, metrics))
@@ -326,7 +329,7 @@ pub fn steady_measured(
     path: &Path,
 ) -> Result<(CycleMetrics, Option<measure::MeasuredRun>), JobError> {
     let (device, _) = scene_device(scene, path)?;
-    let (steady, metrics) = steady_metrics(&device, scene)?;
+    let (steady, metrics) = steady_metrics(&device, scene, Approach::Shooting)?;
     let measured = measure::measure_rom(scene, &steady, metrics.mean_velocity);
     Ok((metrics, measured))
 }
@@ -407,7 +410,8 @@ pub fn run_rom(
 ) -> Result<RomReport, JobError> {
     let (device, input) = scene_device(scene, path)?;
     progress("steady state");
-    let (steady, metrics) = steady_metrics(&device, scene)?;
+    // The run from rest is kept whole: settling is measured on it.
+    let (steady, metrics) = steady_metrics(&device, scene, Approach::FromRest)?;
     let (maps, region) = maps(
         &device,
         scene,
@@ -481,7 +485,7 @@ pub fn sensitivity(
             plant.friction.mu_s = plant.friction.mu_s.max(plant.friction.mu_k);
             plant.validate(path)?;
             let device = build_device(&plant, path, inputs)?;
-            let (_, m) = steady_metrics(&device, &plant)?;
+            let (_, m) = steady_metrics(&device, &plant, Approach::Shooting)?;
             out.push(SensitivityEntry {
                 key: key.clone(),
                 change,
@@ -508,8 +512,8 @@ pub fn run_scan(scene: &Scene, path: &Path) -> Result<analysis::scanning::Scan, 
     // Voltage-driven tips play the feedforward of each direction's drive.
     let (forward, _) = scene_device(scene, path)?;
     let (backward, _) = scene_device(&reverse, path)?;
-    let (s_fwd, _) = steady_metrics(&forward, scene)?;
-    let (s_bwd, _) = steady_metrics(&backward, &reverse)?;
+    let (s_fwd, _) = steady_metrics(&forward, scene, Approach::FromRest)?;
+    let (s_bwd, _) = steady_metrics(&backward, &reverse, Approach::FromRest)?;
     analysis::scanning::scan(
         [&forward, &backward],
         [&s_fwd, &s_bwd],

@@ -129,7 +129,7 @@ pub fn steady_loads(scene: &Scene, samples: usize) -> Result<Vec<SteadyLoad>, Jo
 /// One steady period of `device` from t = 0 (run from rest to the steady
 /// state with the scene's simulation settings).
 fn steady_cycle(device: &Device, scene: &Scene) -> Result<crate::rom::Trajectory, JobError> {
-    let (s, _) = super::steady_metrics(device, scene)?;
+    let (s, _) = super::steady_metrics(device, scene, crate::analysis::Approach::Shooting)?;
     Ok(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
 }
 

@@ -28,13 +28,14 @@
 //! the last accepted state (Illinois on the step size).
 
 use super::events::IntegrationError;
-use super::ode::{dopri5_step, Step};
+use super::ode::{dopri5_step_from, Step};
 use super::system::{ContactState, FrictionSystem};
 use super::tip::VoltageInput;
 use super::trajectory::{BodyState, ContactEnds, IntegratedStep, Motion, Segment, Trajectory};
 use crate::piezo::{SampledSignal, TipModel};
 use crate::poly::{illinois, Bracket};
 use nalgebra::{SMatrix, SVector};
+use std::cell::Cell;
 
 /// Where an actuator stands, which fixes the velocity its contact drags
 /// the body toward.
@@ -86,12 +87,6 @@ impl ModalTip {
         self.model.force_gain * self.load_share
     }
 
-    fn cross_velocity(&self, t: f64) -> (f64, f64) {
-        self.cross
-            .as_ref()
-            .map_or((0.0, 0.0), |c| (c.at(t), c.slope(t)))
-    }
-
     /// Next kink of the voltage or the coupled-in motion after `t`, s.
     fn next_discontinuity(&self, t: f64) -> f64 {
         let cross = self
@@ -137,12 +132,44 @@ pub struct ModalSystem {
 }
 
 /// Everything the right-hand side yields at one instant.
+#[derive(Clone, Copy, Debug)]
 struct Rates {
     dx: State,
     /// Friction force on the body per contact, N.
     friction: [f64; MAX_CONTACTS],
     /// Velocity and acceleration at which each contact does not slide.
     contact: [(f64, f64); MAX_CONTACTS],
+}
+
+/// The tips' inputs over one integration step. Between DAC samples a
+/// sampled voltage (and a coupled-in velocity) is linear in time, so the
+/// stages evaluate lines instead of looking the samples up: the steps stop
+/// at every sample, and the look-up was a tenth of a run.
+#[derive(Clone, Copy, Debug)]
+struct StepDrive {
+    /// Start of the step, s.
+    t0: f64,
+    /// Per contact: the sampled voltage at `t0` (V) and its slope (V/s);
+    /// `None` for a continuous input (evaluated exactly) or a prescribed tip.
+    voltage: [Option<(f64, f64)>; MAX_CONTACTS],
+    /// Per contact: coupled-in velocity at `t0` (m/s) and its rate (m/s²).
+    cross: [(f64, f64); MAX_CONTACTS],
+}
+
+impl StepDrive {
+    /// Voltage on tip `m` of contact `i` at `t` within the step, V.
+    fn voltage_at(&self, m: &ModalTip, i: usize, t: f64) -> f64 {
+        match self.voltage[i] {
+            Some((v0, slope)) => v0 + slope * (t - self.t0),
+            None => m.input.voltage(t),
+        }
+    }
+
+    /// Coupled-in velocity (m/s) and its rate (m/s²) on contact `i` at `t`.
+    fn cross_at(&self, i: usize, t: f64) -> (f64, f64) {
+        let (c0, rate) = self.cross[i];
+        (c0 + rate * (t - self.t0), rate)
+    }
 }
 
 impl ModalSystem {
@@ -188,32 +215,78 @@ impl ModalSystem {
         }
     }
 
+    /// The tips' inputs over a step from `t` that ends at or before the
+    /// next kink `t_next`.
+    fn drive_on(&self, t: f64, t_next: f64) -> StepDrive {
+        // The slope is read mid-step: at `t` itself, rounding may place a
+        // step that starts on a sample in the interval before it.
+        let mid = 0.5 * (t + t_next);
+        let mut drive = StepDrive {
+            t0: t,
+            voltage: [None; MAX_CONTACTS],
+            cross: [(0.0, 0.0); MAX_CONTACTS],
+        };
+        for (i, tip) in self.tips.iter().enumerate() {
+            let ContactTip::Modal(m) = tip else { continue };
+            if let VoltageInput::Sampled(s) = &m.input {
+                drive.voltage[i] = Some((s.at(t), s.slope(mid)));
+            }
+            if let Some(c) = &m.cross {
+                drive.cross[i] = (c.at(t), c.slope(mid));
+            }
+        }
+        drive
+    }
+
+    /// Whether the right-hand side jumps at an input kink (a coupled-in
+    /// velocity's rate does); otherwise a step's last stage is the next
+    /// step's first.
+    fn rates_jump_at_kinks(&self) -> bool {
+        self.tips
+            .iter()
+            .any(|tip| matches!(tip, ContactTip::Modal(m) if m.cross.is_some()))
+    }
+
     /// Velocity at which contact `i` does not slide, and its rate, for the
     /// tip state in `x` and tip acceleration `tip_accel`.
-    fn contact_motion(&self, i: usize, t: f64, x: &State, tip_accel: f64) -> (f64, f64) {
+    fn contact_motion(
+        &self,
+        i: usize,
+        t: f64,
+        x: &State,
+        tip_accel: f64,
+        drive: &StepDrive,
+    ) -> (f64, f64) {
         match &self.tips[i] {
             ContactTip::Prescribed => {
                 let w = &self.system.contacts[i].tip;
                 (w.velocity(t), w.acceleration(t))
             }
             ContactTip::Modal(m) => {
-                let (c, dc) = m.cross_velocity(t);
+                let (c, dc) = drive.cross_at(i, t);
                 (m.sign() * x[3 + 2 * i] + c, m.sign() * tip_accel + dc)
             }
         }
     }
 
-    /// Modal tip acceleration without the body and friction terms.
-    fn free_accel(m: &ModalTip, t: f64, x: &State, i: usize) -> f64 {
-        let tip = (x[2 + 2 * i], x[3 + 2 * i]);
-        m.model.accel(tip, 0.0, 0.0, m.input.voltage(t))
+    /// Modal tip accelerations without the body and friction terms.
+    fn free_accels(&self, t: f64, x: &State, drive: &StepDrive) -> [f64; MAX_CONTACTS] {
+        let mut free = [0.0; MAX_CONTACTS];
+        for (i, tip) in self.tips.iter().enumerate() {
+            if let ContactTip::Modal(m) = tip {
+                let tip = (x[2 + 2 * i], x[3 + 2 * i]);
+                free[i] = m.model.accel(tip, 0.0, 0.0, drive.voltage_at(m, i, t));
+            }
+        }
+        free
     }
 
     /// Derivatives, friction forces and contact motion with contact states
     /// `states`.
-    fn rates(&self, states: &[ContactState], t: f64, x: &State) -> Rates {
+    fn rates(&self, states: &[ContactState], t: f64, x: &State, drive: &StepDrive) -> Rates {
         let n = self.tips.len();
         let sys = &self.system;
+        let free = self.free_accels(t, x, drive);
         let mut friction = [0.0; MAX_CONTACTS];
         for (i, s) in states.iter().enumerate() {
             if let ContactState::Slip(sign) = s {
@@ -230,7 +303,7 @@ impl ModalSystem {
         let body_accel = if count == 0 {
             (sys.external_force + friction.iter().sum::<f64>()) / sys.mass
         } else {
-            self.solve_stick(&stuck[..count], t, x, &mut friction)
+            self.solve_stick(&stuck[..count], t, &free, drive, &mut friction)
         };
         let mut dx = [0.0; 2 + 2 * MAX_CONTACTS];
         dx[0] = x[1];
@@ -239,13 +312,11 @@ impl ModalSystem {
         for i in 0..n {
             let mut tip_accel = 0.0;
             if let ContactTip::Modal(m) = &self.tips[i] {
-                tip_accel = Self::free_accel(m, t, x, i)
-                    + m.accel_gain() * body_accel
-                    + m.force_gain() * friction[i];
+                tip_accel = free[i] + m.accel_gain() * body_accel + m.force_gain() * friction[i];
                 dx[2 + 2 * i] = x[3 + 2 * i];
                 dx[3 + 2 * i] = tip_accel;
             }
-            contact[i] = self.contact_motion(i, t, x, tip_accel);
+            contact[i] = self.contact_motion(i, t, x, tip_accel, drive);
         }
         Rates {
             dx,
@@ -260,12 +331,14 @@ impl ModalSystem {
     /// Unknowns `[ÿ_b, F_j…]`: `M ÿ_b − Σ F_j = F_ext + Σ F_slip`, and per
     /// sticking contact `ÿ_b = u̇_j`, which for a modal tip reads
     /// `(1 − σ K_a) ÿ_b − σ K_f' F_j = σ f_j + ċ_j` (σ = ∓1 by frame, `f_j`
-    /// the free tip acceleration, `K_f'` the gain per unit body force).
+    /// the free tip acceleration `free[j]`, `K_f'` the gain per unit body
+    /// force).
     fn solve_stick(
         &self,
         stuck: &[usize],
         t: f64,
-        x: &State,
+        free: &[f64; MAX_CONTACTS],
+        drive: &StepDrive,
         friction: &mut [f64; MAX_CONTACTS],
     ) -> f64 {
         let sys = &self.system;
@@ -285,10 +358,10 @@ impl ModalSystem {
                 }
                 ContactTip::Modal(m) => {
                     let sigma = m.sign();
-                    let (_, dc) = m.cross_velocity(t);
+                    let (_, dc) = drive.cross_at(j, t);
                     a[(r + 1, 0)] = 1.0 - sigma * m.accel_gain();
                     a[(r + 1, r + 1)] = -sigma * m.force_gain();
-                    b[r + 1] = sigma * Self::free_accel(m, t, x, j) + dc;
+                    b[r + 1] = sigma * free[j] + dc;
                 }
             }
         }
@@ -322,9 +395,8 @@ impl ModalSystem {
     }
 
     /// Per contact: positive while its state continues (sliding on in its
-    /// direction, or static friction holding).
-    fn margins(&self, states: &[ContactState], t: f64, x: &State) -> [f64; MAX_CONTACTS] {
-        let r = self.rates(states, t, x);
+    /// direction, or static friction holding), from the rates `r` at `x`.
+    fn margins(&self, states: &[ContactState], x: &State, r: &Rates) -> [f64; MAX_CONTACTS] {
         let mut g = [f64::INFINITY; MAX_CONTACTS];
         for (i, s) in states.iter().enumerate() {
             g[i] = match s {
@@ -342,9 +414,15 @@ impl ModalSystem {
     /// force it would need. A contact that starts to stick snaps the state
     /// onto exact zero sliding (the body, or its tip if another contact
     /// already carries the body).
-    fn resolve(&self, old: &[ContactState], t: f64, x: &mut State) -> Vec<ContactState> {
-        let g = self.margins(old, t, x);
-        let friction = self.rates(old, t, x).friction;
+    fn resolve(
+        &self,
+        old: &[ContactState],
+        t: f64,
+        x: &mut State,
+        drive: &StepDrive,
+    ) -> Vec<ContactState> {
+        let r = self.rates(old, t, x, drive);
+        let g = self.margins(old, x, &r);
         let mut states = old.to_vec();
         for i in 0..states.len() {
             if g[i] > 0.0 {
@@ -352,34 +430,47 @@ impl ModalSystem {
             }
             states[i] = match old[i] {
                 ContactState::Slip(_) => {
-                    self.snap_to_stick(&states, i, t, x);
+                    self.snap_to_stick(&states, i, t, x, drive);
                     ContactState::Stick
                 }
-                ContactState::Stick => ContactState::Slip(-friction[i].signum()),
+                ContactState::Stick => ContactState::Slip(-r.friction[i].signum()),
             };
         }
-        self.release_overloaded(&mut states, t, x);
+        self.release_overloaded(&mut states, t, x, drive);
         states
     }
 
-    fn snap_to_stick(&self, states: &[ContactState], i: usize, t: f64, x: &mut State) {
+    fn snap_to_stick(
+        &self,
+        states: &[ContactState],
+        i: usize,
+        t: f64,
+        x: &mut State,
+        drive: &StepDrive,
+    ) {
         let others_stick = states
             .iter()
             .enumerate()
             .any(|(j, s)| j != i && s.is_stick());
-        let (u, _) = self.contact_motion(i, t, x, 0.0);
+        let (u, _) = self.contact_motion(i, t, x, 0.0, drive);
         match &self.tips[i] {
             ContactTip::Modal(m) if others_stick => {
-                let (c, _) = m.cross_velocity(t);
+                let (c, _) = drive.cross_at(i, t);
                 x[3 + 2 * i] = m.sign() * (x[1] - c);
             }
             _ => x[1] = u,
         }
     }
 
-    fn release_overloaded(&self, states: &mut [ContactState], t: f64, x: &State) {
+    fn release_overloaded(
+        &self,
+        states: &mut [ContactState],
+        t: f64,
+        x: &State,
+        drive: &StepDrive,
+    ) {
         for _ in 0..states.len() {
-            let r = self.rates(states, t, x);
+            let r = self.rates(states, t, x, drive);
             let worst = (0..states.len())
                 .filter(|&i| states[i].is_stick())
                 .map(|i| {
@@ -395,13 +486,13 @@ impl ModalSystem {
 
     /// Initial contact states: slipping where the contact slides, else
     /// resolved as at a switch.
-    fn initial_states(&self, t: f64, x: &mut State) -> Vec<ContactState> {
+    fn initial_states(&self, t: f64, x: &mut State, drive: &StepDrive) -> Vec<ContactState> {
         let scale_v = self.velocity_scale();
         let n = self.tips.len();
         let mut states = vec![ContactState::Slip(1.0); n];
         let mut touching = Vec::new();
         for (i, s) in states.iter_mut().enumerate() {
-            let (u, _) = self.contact_motion(i, t, x, 0.0);
+            let (u, _) = self.contact_motion(i, t, x, 0.0, drive);
             let rel = x[1] - u;
             if rel.abs() <= 1e-14 * scale_v {
                 touching.push(i);
@@ -410,10 +501,10 @@ impl ModalSystem {
             }
         }
         for i in touching {
-            self.snap_to_stick(&states, i, t, x);
+            self.snap_to_stick(&states, i, t, x, drive);
             states[i] = ContactState::Stick;
         }
-        self.release_overloaded(&mut states, t, x);
+        self.release_overloaded(&mut states, t, x, drive);
         states
     }
 
@@ -446,6 +537,29 @@ impl ModalSystem {
         active
     }
 
+    /// One Dormand–Prince step from `(t, x)` whose first stage `k0` is
+    /// known, with the rates at its end.
+    fn step(
+        &self,
+        states: &[ContactState],
+        drive: &StepDrive,
+        t: f64,
+        x: &State,
+        k0: State,
+        h: f64,
+    ) -> (Step<{ 2 + 2 * MAX_CONTACTS }>, Rates) {
+        // The last stage is evaluated at the step's end: keep its rates.
+        let last = Cell::new(None);
+        let f = |tt: f64, xx: &State| {
+            let r = self.rates(states, tt, xx, drive);
+            last.set(Some(r));
+            r.dx
+        };
+        let step = dopri5_step_from(&f, t, x, h, k0);
+        let end = last.get().expect("a Dormand–Prince step evaluates its end");
+        (step, end)
+    }
+
     /// Integrate from `t_start` to `t_end` with body velocity `v_start` and
     /// tip states `tips_start` (one per contact; prescribed ones ignored).
     pub fn simulate(
@@ -455,6 +569,67 @@ impl ModalSystem {
         v_start: f64,
         tips_start: &[BodyState],
     ) -> Result<Trajectory, IntegrationError> {
+        let mut segments = Vec::with_capacity(self.steps_estimate(t_start, t_end));
+        self.integrate(t_start, t_end, v_start, tips_start, Some(&mut segments))?;
+        Ok(Trajectory {
+            system: self.system.clone(),
+            segments,
+        })
+    }
+
+    /// The state [`simulate`](Self::simulate) ends in, without keeping the
+    /// trajectory: the body velocity (m/s) and each contact's tip state
+    /// (modal tips; prescribed ones on their waveform).
+    pub fn end_state(
+        &self,
+        t_start: f64,
+        t_end: f64,
+        v_start: f64,
+        tips_start: &[BodyState],
+    ) -> Result<(f64, Vec<BodyState>), IntegrationError> {
+        let x = self.integrate(t_start, t_end, v_start, tips_start, None)?;
+        let tips = (0..self.tips.len())
+            .map(|i| match &self.tips[i] {
+                ContactTip::Modal(_) => BodyState {
+                    y: x[2 + 2 * i],
+                    v: x[3 + 2 * i],
+                    a: 0.0,
+                },
+                ContactTip::Prescribed => self.waveform_state(i, t_end),
+            })
+            .collect();
+        Ok((x[1], tips))
+    }
+
+    /// Steps a run over `[t_start, t_end]` takes at least: one per input
+    /// sample, at most `period / 200` each (reserved up front: a tripod
+    /// period is 2000 steps).
+    fn steps_estimate(&self, t_start: f64, t_end: f64) -> usize {
+        let h_max = self.system.period() / 200.0;
+        let spacing = self
+            .tips
+            .iter()
+            .filter_map(|tip| match tip {
+                ContactTip::Modal(m) => match &m.input {
+                    VoltageInput::Sampled(s) => Some(s.spacing()),
+                    VoltageInput::Continuous(_) => None,
+                },
+                ContactTip::Prescribed => None,
+            })
+            .fold(h_max, f64::min);
+        ((t_end - t_start) / spacing).ceil().clamp(0.0, 1e8) as usize + 16
+    }
+
+    /// The integration of [`simulate`](Self::simulate), pushing its
+    /// segments to `record` if given; returns the final state.
+    fn integrate(
+        &self,
+        t_start: f64,
+        t_end: f64,
+        v_start: f64,
+        tips_start: &[BodyState],
+        mut record: Option<&mut Vec<Segment>>,
+    ) -> Result<State, IntegrationError> {
         let period = self.system.period();
         let scale_y = self
             .system
@@ -470,6 +645,7 @@ impl ModalSystem {
         let active = self.active();
         let rtol = 1e-10;
         let h_max = period / 200.0;
+        let jumps = self.rates_jump_at_kinks();
         let mut t = t_start;
         let mut x: State = [0.0; 2 + 2 * MAX_CONTACTS];
         x[1] = v_start;
@@ -477,9 +653,10 @@ impl ModalSystem {
             x[2 + 2 * i] = s.y;
             x[3 + 2 * i] = s.v;
         }
-        let mut states = self.initial_states(t, &mut x);
+        let mut drive = self.drive_on(t, self.next_discontinuity(t).min(t + h_max));
+        let mut states = self.initial_states(t, &mut x, &drive);
+        let mut start = self.rates(&states, t, &x, &drive);
         let mut h = period / 2000.0;
-        let mut segments = Vec::new();
         let mut rejects = 0usize;
         let mut stuck_switches = 0usize;
         let mut stepped_through = 0usize;
@@ -492,13 +669,16 @@ impl ModalSystem {
             // differ by rounding.
             let chatter = stuck_switches >= 3;
             let limit = (t_end - t).min(self.next_discontinuity(t) - t).min(h_max);
+            drive = self.drive_on(t, t + limit);
+            if jumps {
+                start = self.rates(&states, t, &x, &drive);
+            }
             let h_try = if chatter {
                 h.min(limit).min(1e-6 * period)
             } else {
                 h.min(limit)
             };
-            let f = |tt: f64, xx: &State| self.rates(&states, tt, xx).dx;
-            let step = dopri5_step(&f, t, &x, h_try);
+            let (step, end) = self.step(&states, &drive, t, &x, start.dx, h_try);
             let err = error_norm(&step, &x, &atol, rtol, &active);
             if !err.is_finite() {
                 return Err(IntegrationError::NonFinite { time: t });
@@ -515,18 +695,24 @@ impl ModalSystem {
                 continue;
             }
             rejects = 0;
-            let (h_done, x_new, switched) = if chatter {
+            let crossing = if chatter {
                 stepped_through += 1;
-                (h_try, step.x, true)
+                Some((h_try, step.x, end))
             } else {
                 stepped_through = 0;
-                self.locate_switch(&states, t, &x, h_try, step.x)
+                self.locate_switch(&states, &drive, t, &x, &start, h_try, (&step.x, &end))
             };
-            segments.push(self.segment(&states, t, &x, h_done, &x_new));
+            let (h_done, x_new, end) = crossing.unwrap_or((h_try, step.x, end));
+            if let Some(segments) = record.as_mut() {
+                segments.push(self.segment(&states, t, &x, &start, h_done, &x_new, &end));
+            }
             t += h_done;
             x = x_new;
-            if switched {
-                states = self.resolve(&states, t, &mut x);
+            start = end;
+            if crossing.is_some() {
+                drive = self.drive_on(t, self.next_discontinuity(t).min(t + h_max));
+                states = self.resolve(&states, t, &mut x, &drive);
+                start = self.rates(&states, t, &x, &drive);
                 // Switches that do not advance time: a chattering contact.
                 stuck_switches = if h_done <= 1e-12 * period {
                     stuck_switches + 1
@@ -542,41 +728,41 @@ impl ModalSystem {
             }
             h = (h_try * (0.9 * err.max(1e-10).powf(-0.2)).clamp(0.2, 5.0)).max(1e-9 * period);
         }
-        Ok(Trajectory {
-            system: self.system.clone(),
-            segments,
-        })
+        Ok(x)
     }
 
-    /// If the accepted step crosses a switch, shorten it to the earliest
-    /// crossing (Illinois on the step length, re-stepping from `x`).
+    /// If the accepted step of length `h` from `(t, x)` (rates `start`)
+    /// to `end` crosses a switch, the step shortened to the earliest
+    /// crossing (Illinois on the step length, re-stepping from `x`): its
+    /// length, end state and end rates.
     ///
     /// Each contact's margin is located on its own: a contact that has just
     /// switched starts at zero margin, and the minimum over contacts would
     /// then sit at zero and hide the other contact's crossing.
+    #[allow(clippy::too_many_arguments)]
     fn locate_switch(
         &self,
         states: &[ContactState],
+        drive: &StepDrive,
         t: f64,
         x: &State,
+        start: &Rates,
         h: f64,
-        x_end: State,
-    ) -> (f64, State, bool) {
-        let g = |hh: f64| -> (_, State) {
-            let f = |tt: f64, xx: &State| self.rates(states, tt, xx).dx;
-            let xs = if hh == h {
-                x_end
-            } else {
-                dopri5_step(&f, t, x, hh).x
-            };
-            (self.margins(states, t + hh, &xs), xs)
+        end: (&State, &Rates),
+    ) -> Option<(f64, State, Rates)> {
+        let g_end = self.margins(states, end.0, end.1);
+        if g_end.iter().all(|&g| g > 0.0) {
+            return None;
+        }
+        let g = |hh: f64| -> (_, State, Rates) {
+            let (step, r) = self.step(states, drive, t, x, start.dx, hh);
+            (self.margins(states, &step.x, &r), step.x, r)
         };
-        let (g_end, _) = g(h);
-        let g_start = self.margins(states, t, x);
+        let g_start = self.margins(states, x, start);
         let crossing = (0..states.len())
             .filter(|&i| g_end[i] <= 0.0)
             .map(|i| {
-                let start = Bracket {
+                let bracket = Bracket {
                     a: 0.0,
                     fa: g_start[i].max(f64::MIN_POSITIVE),
                     b: h,
@@ -584,27 +770,37 @@ impl ModalSystem {
                 };
                 // Keep the end just past the switch (g ≤ 0), so the new
                 // states start there.
-                illinois(|hh| g(hh).0[i], start, 1e-13 * h.max(f64::MIN_POSITIVE)).b
+                illinois(|hh| g(hh).0[i], bracket, 1e-13 * h.max(f64::MIN_POSITIVE)).b
             })
             .fold(f64::INFINITY, f64::min);
-        if crossing.is_infinite() {
-            return (h, x_end, false);
+        if crossing == h {
+            return Some((h, *end.0, *end.1));
         }
-        let (_, xb) = g(crossing);
-        (crossing, xb, true)
+        let (_, xb, rb) = g(crossing);
+        Some((crossing, xb, rb))
     }
 
-    fn segment(&self, states: &[ContactState], t: f64, x0: &State, h: f64, x1: &State) -> Segment {
-        let r0 = self.rates(states, t, x0);
-        let r1 = self.rates(states, t + h, x1);
-        let body = [(x0, &r0), (x1, &r1)].map(|(x, r)| BodyState {
+    /// The trajectory segment of one step from `(t, x0)` with rates `r0`
+    /// to `(t + h, x1)` with rates `r1`.
+    #[allow(clippy::too_many_arguments)]
+    fn segment(
+        &self,
+        states: &[ContactState],
+        t: f64,
+        x0: &State,
+        r0: &Rates,
+        h: f64,
+        x1: &State,
+        r1: &Rates,
+    ) -> Segment {
+        let body = [(x0, r0), (x1, r1)].map(|(x, r)| BodyState {
             y: x[0],
             v: x[1],
             a: r.dx[1],
         });
         let contacts = (0..self.tips.len())
             .map(|i| {
-                let ends = [(t, x0, &r0), (t + h, x1, &r1)];
+                let ends = [(t, x0, r0), (t + h, x1, r1)];
                 ContactEnds {
                     tip: ends.map(|(tt, x, r)| match &self.tips[i] {
                         ContactTip::Modal(_) => BodyState {
@@ -624,8 +820,8 @@ impl ModalSystem {
             t1: t + h,
             y0: x0[0],
             v0: x0[1],
-            motion: Motion::Integrated(Box::new(IntegratedStep { body, contacts })),
-            states: states.to_vec(),
+            motion: Motion::Integrated(IntegratedStep { body, contacts }),
+            states: states.iter().copied().collect(),
         }
     }
 }

@@ -207,7 +207,7 @@ impl<'a> Run<'a> {
             y0: self.y,
             v0: self.v,
             motion,
-            states: self.states.clone(),
+            states: self.states.iter().copied().collect(),
         });
     }
 

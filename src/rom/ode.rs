@@ -50,15 +50,28 @@ const E: [f64; 7] = [
     -1.0 / 40.0,
 ];
 
-/// Advance `x' = f(t, x)` from `(t, x)` by `h`.
+/// Advance `x' = f(t, x)` from `(t, x)` by `h`. The last stage is
+/// evaluated at `(t + h, x(t + h))`.
 pub fn dopri5_step<const N: usize>(
     f: &impl Fn(f64, &[f64; N]) -> [f64; N],
     t: f64,
     x: &[f64; N],
     h: f64,
 ) -> Step<N> {
+    dopri5_step_from(f, t, x, h, f(t, x))
+}
+
+/// [`dopri5_step`] with the first stage `k0 = f(t, x)` already known (the
+/// last stage of the previous accepted step: "first same as last").
+pub fn dopri5_step_from<const N: usize>(
+    f: &impl Fn(f64, &[f64; N]) -> [f64; N],
+    t: f64,
+    x: &[f64; N],
+    h: f64,
+    k0: [f64; N],
+) -> Step<N> {
     let mut k = [[0.0; N]; 7];
-    k[0] = f(t, x);
+    k[0] = k0;
     for s in 0..6 {
         let mut xs = *x;
         for (j, kj) in k.iter().enumerate().take(s + 1) {

@@ -7,6 +7,11 @@
 
 use super::system::{ContactState, FrictionSystem};
 use crate::poly::Poly;
+use smallvec::SmallVec;
+
+/// Per-contact values of one segment, stored inline for the one or two
+/// contacts the devices have (an integration step allocates nothing).
+pub type PerContact<T> = SmallVec<[T; 2]>;
 
 /// How the body moves on one segment.
 #[derive(Clone, Debug, PartialEq)]
@@ -23,7 +28,7 @@ pub enum Motion {
         lead: usize,
     },
     /// One step of the voltage-driven tip integration.
-    Integrated(Box<IntegratedStep>),
+    Integrated(IntegratedStep),
 }
 
 /// End states of one integration step of a model with voltage-driven tips.
@@ -32,7 +37,7 @@ pub struct IntegratedStep {
     /// Body position, velocity, acceleration at the start and the end.
     pub body: [BodyState; 2],
     /// Per contact, at both ends.
-    pub contacts: Vec<ContactEnds>,
+    pub contacts: PerContact<ContactEnds>,
 }
 
 /// One contact's end states over an integration step.
@@ -61,7 +66,7 @@ pub struct Segment {
     /// How the body moves.
     pub motion: Motion,
     /// Stick/slip state of each contact on this segment.
-    pub states: Vec<ContactState>,
+    pub states: PerContact<ContactState>,
 }
 
 /// Kinematics of a body (or a tip) at one instant.

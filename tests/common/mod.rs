@@ -24,7 +24,8 @@ pub fn scene(name: &str, sets: &[&str]) -> Scene {
 pub fn steady(name: &str, sets: &[&str]) -> (Device, SteadyState, CycleMetrics) {
     let sc = scene(name, sets);
     let (device, _) = scene_device(&sc, &scene_path(name)).expect("device builds");
-    let (s, m) = steady_metrics(&device, &sc).expect("simulation runs");
+    let (s, m) = steady_metrics(&device, &sc, piezostep::analysis::Approach::FromRest)
+        .expect("simulation runs");
     assert!(s.converged, "{name} {sets:?} did not reach a steady state");
     (device, s, m)
 }

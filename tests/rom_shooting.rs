@@ -1,0 +1,103 @@
+//! Newton shooting on the period map (analysis::shooting) against the run
+//! from rest: the same steady cycle, and a monodromy whose spectral radius
+//! is the decay the run from rest shows.
+
+mod common;
+
+use piezostep::analysis::steady::cycle_distance;
+use piezostep::analysis::{cycle_metrics, steady_state, Approach, SteadyState};
+use piezostep::job::scene_device;
+use piezostep::rom::Device;
+
+fn both(amplitude: f64) -> (Device, SteadyState, SteadyState, f64) {
+    let set = format!("drive.amplitude={amplitude}");
+    let sc = common::scene("lab/tripod_rig.toml", &[&set]);
+    let (device, _) = scene_device(&sc, &common::scene_path("lab/tripod_rig.toml")).unwrap();
+    let sim = &sc.simulation;
+    let run = |a| {
+        steady_state(
+            &device,
+            sim.max_cycles,
+            sim.steady_tolerance,
+            sim.samples_per_cycle,
+            a,
+        )
+        .unwrap()
+    };
+    let rest = run(Approach::FromRest);
+    let shot = run(Approach::Shooting);
+    (device, rest, shot, sim.steady_tolerance)
+}
+
+/// The velocity scale of the steady criterion: the tip-velocity range.
+fn scale(device: &Device) -> f64 {
+    let (lo, hi) = device.system().tip_velocity_range();
+    hi - lo
+}
+
+#[test]
+fn shooting_finds_the_cycle_the_run_from_rest_settles_on() {
+    for amplitude in [125e-6, 225e-6] {
+        let (device, rest, shot, tol) = both(amplitude);
+        assert!(rest.converged && shot.converged);
+        let orbit = shot
+            .shooting
+            .as_ref()
+            .expect("shooting succeeds near the orbit");
+        let rho = orbit.spectral_radius;
+        assert!(rho < 1.0 && orbit.iterations <= 4, "{amplitude}: {orbit:?}");
+        // The run from rest stops when two cycles differ by ≤ tol·scale; a
+        // geometric approach at rate ρ is then within ρ/(1 − ρ) of that of
+        // the orbit, and the shot orbit repeats to 0.1 tol/(1 − ρ). Twice
+        // the sum allows for the oscillating (complex-pair) approach.
+        let bound = 2.0 * tol * scale(&device) * (rho + 0.1) / (1.0 - rho);
+        let sup = (0..=500)
+            .map(|k| {
+                let s = rest.period * k as f64 / 500.0;
+                (rest.velocity(s) - shot.velocity(s)).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            sup <= bound,
+            "{amplitude}: cycles differ by {sup:e} > {bound:e} m/s"
+        );
+        let m_rest = cycle_metrics(&rest.trajectory, rest.cycle_start, rest.period);
+        let m_shot = cycle_metrics(&shot.trajectory, shot.cycle_start, shot.period);
+        let dv = (m_rest.mean_velocity - m_shot.mean_velocity).abs();
+        assert!(
+            dv <= bound,
+            "{amplitude}: v̄ differs by {dv:e} > {bound:e} m/s"
+        );
+        // Fewer cycles: the point of shooting.
+        assert!(
+            shot.cycle_index < rest.cycle_index,
+            "{amplitude}: shot at cycle {}, from rest {}",
+            shot.cycle_index,
+            rest.cycle_index
+        );
+    }
+}
+
+#[test]
+fn the_monodromy_radius_is_the_decay_of_the_run_from_rest() {
+    let (_, rest, shot, _) = both(125e-6);
+    let rho = shot.shooting.unwrap().spectral_radius;
+    // Cycle-to-cycle distances of the run from rest over its last ten
+    // cycles before steady: their mean ratio is the slowest decay rate.
+    let p = rest.period;
+    let k = rest.cycle_index;
+    let d = |j: usize| {
+        cycle_distance(
+            &rest.trajectory,
+            (j - 2) as f64 * p,
+            (j - 1) as f64 * p,
+            p,
+            500,
+        )
+    };
+    let observed = (d(k) / d(k - 10)).powf(0.1);
+    assert!(
+        (observed - rho).abs() <= 0.02,
+        "decay per cycle {observed:.4} from rest, spectral radius {rho:.4}"
+    );
+}
