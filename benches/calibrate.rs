@@ -1,14 +1,23 @@
 //! Cost of calibration on the lab tripod (MODEL §7A): three keys of the
 //! voltage-driven reduced-order model fitted to the three measured
-//! velocities, against the unit it is made of — one evaluation of the
-//! model at the three amplitudes — in the same process.
+//! velocities, against the units it is made of, in the same process:
 //!
-//! `cargo bench --bench calibrate` (each calibration takes tens of seconds:
+//! - the steady state at the three amplitudes, run cycle by cycle from rest
+//!   (the baseline) and by Newton shooting on the period map (what
+//!   calibration uses);
+//! - one evaluation: the three amplitudes through the instrument chain;
+//! - the calibration itself (4 starts, in parallel).
+//!
+//! `cargo bench --bench calibrate` (a calibration takes most of a minute:
 //! ten samples are several minutes).
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use piezostep::analysis::{steady_state, Approach};
 use piezostep::experiment::{EngineKind, Experiment};
 use piezostep::job::lab::{predict, Readings};
+use piezostep::job::scene_device;
+use piezostep::rom::Device;
+use piezostep::scene::{load_scene, Scene};
 use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
 use std::path::Path;
 
@@ -19,10 +28,44 @@ fn experiment() -> Experiment {
     .expect("shipped experiment loads")
 }
 
+/// The experiment's three conditions as scenes and devices.
+fn conditions(exp: &Experiment) -> Vec<(Scene, Device)> {
+    (0..exp.file.points.len())
+        .map(|i| {
+            let scene = load_scene(&exp.scene_path, &exp.sets(i)).expect("scene loads");
+            let (device, _) = scene_device(&scene, &exp.scene_path).expect("device builds");
+            (scene, device)
+        })
+        .collect()
+}
+
+fn steady(conditions: &[(Scene, Device)], approach: Approach) {
+    use rayon::prelude::*;
+    conditions.par_iter().for_each(|(scene, device)| {
+        let sim = &scene.simulation;
+        let s = steady_state(
+            device,
+            sim.max_cycles,
+            sim.steady_tolerance,
+            sim.samples_per_cycle,
+            approach,
+        )
+        .expect("steady state");
+        assert!(s.converged);
+    });
+}
+
 fn bench(c: &mut Criterion) {
     let exp = experiment();
+    let devices = conditions(&exp);
     let mut group = c.benchmark_group("calibrate");
     group.sample_size(10);
+    group.bench_function("steady state from rest (3 amplitudes)", |b| {
+        b.iter(|| steady(&devices, Approach::FromRest))
+    });
+    group.bench_function("steady state by shooting (3 amplitudes)", |b| {
+        b.iter(|| steady(&devices, Approach::Shooting))
+    });
     group.bench_function("one evaluation (3 amplitudes)", |b| {
         b.iter(|| {
             predict(

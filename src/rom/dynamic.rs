@@ -87,6 +87,19 @@ impl ModalTip {
         self.model.force_gain * self.load_share
     }
 
+    /// Coupled-in velocity (m/s) and its rate (m/s²) at `t`. Evaluated from
+    /// the samples at every call, not as a line over the step: the rate
+    /// jumps at each sample, and which side a step's end takes decides
+    /// whether a stick that needs more than μ_s N past the sample is seen
+    /// within the step (a line held to the step's interval made the clipped
+    /// lab stage's steady speed jump by 10 % between μ_s = 0.20002 and
+    /// 0.200021).
+    fn cross_velocity(&self, t: f64) -> (f64, f64) {
+        self.cross
+            .as_ref()
+            .map_or((0.0, 0.0), |c| (c.at(t), c.slope(t)))
+    }
+
     /// Next kink of the voltage or the coupled-in motion after `t`, s.
     fn next_discontinuity(&self, t: f64) -> f64 {
         let cross = self
@@ -141,10 +154,10 @@ struct Rates {
     contact: [(f64, f64); MAX_CONTACTS],
 }
 
-/// The tips' inputs over one integration step. Between DAC samples a
-/// sampled voltage (and a coupled-in velocity) is linear in time, so the
-/// stages evaluate lines instead of looking the samples up: the steps stop
-/// at every sample, and the look-up was a tenth of a run.
+/// The tips' voltages over one integration step. Between DAC samples a
+/// sampled voltage is linear in time, so the stages evaluate a line instead
+/// of looking the samples up: the steps stop at every sample, and the
+/// look-up was a tenth of a run.
 #[derive(Clone, Copy, Debug)]
 struct StepDrive {
     /// Start of the step, s.
@@ -152,8 +165,6 @@ struct StepDrive {
     /// Per contact: the sampled voltage at `t0` (V) and its slope (V/s);
     /// `None` for a continuous input (evaluated exactly) or a prescribed tip.
     voltage: [Option<(f64, f64)>; MAX_CONTACTS],
-    /// Per contact: coupled-in velocity at `t0` (m/s) and its rate (m/s²).
-    cross: [(f64, f64); MAX_CONTACTS],
 }
 
 impl StepDrive {
@@ -163,12 +174,6 @@ impl StepDrive {
             Some((v0, slope)) => v0 + slope * (t - self.t0),
             None => m.input.voltage(t),
         }
-    }
-
-    /// Coupled-in velocity (m/s) and its rate (m/s²) on contact `i` at `t`.
-    fn cross_at(&self, i: usize, t: f64) -> (f64, f64) {
-        let (c0, rate) = self.cross[i];
-        (c0 + rate * (t - self.t0), rate)
     }
 }
 
@@ -224,23 +229,20 @@ impl ModalSystem {
         let mut drive = StepDrive {
             t0: t,
             voltage: [None; MAX_CONTACTS],
-            cross: [(0.0, 0.0); MAX_CONTACTS],
         };
         for (i, tip) in self.tips.iter().enumerate() {
             let ContactTip::Modal(m) = tip else { continue };
             if let VoltageInput::Sampled(s) = &m.input {
                 drive.voltage[i] = Some((s.at(t), s.slope(mid)));
             }
-            if let Some(c) = &m.cross {
-                drive.cross[i] = (c.at(t), c.slope(mid));
-            }
         }
         drive
     }
 
     /// Whether the right-hand side jumps at an input kink (a coupled-in
-    /// velocity's rate does); otherwise a step's last stage is the next
-    /// step's first.
+    /// velocity's rate does, and is read from the samples: at a step's ends
+    /// either side's); otherwise a step's last stage is the next step's
+    /// first.
     fn rates_jump_at_kinks(&self) -> bool {
         self.tips
             .iter()
@@ -249,21 +251,14 @@ impl ModalSystem {
 
     /// Velocity at which contact `i` does not slide, and its rate, for the
     /// tip state in `x` and tip acceleration `tip_accel`.
-    fn contact_motion(
-        &self,
-        i: usize,
-        t: f64,
-        x: &State,
-        tip_accel: f64,
-        drive: &StepDrive,
-    ) -> (f64, f64) {
+    fn contact_motion(&self, i: usize, t: f64, x: &State, tip_accel: f64) -> (f64, f64) {
         match &self.tips[i] {
             ContactTip::Prescribed => {
                 let w = &self.system.contacts[i].tip;
                 (w.velocity(t), w.acceleration(t))
             }
             ContactTip::Modal(m) => {
-                let (c, dc) = drive.cross_at(i, t);
+                let (c, dc) = m.cross_velocity(t);
                 (m.sign() * x[3 + 2 * i] + c, m.sign() * tip_accel + dc)
             }
         }
@@ -303,7 +298,7 @@ impl ModalSystem {
         let body_accel = if count == 0 {
             (sys.external_force + friction.iter().sum::<f64>()) / sys.mass
         } else {
-            self.solve_stick(&stuck[..count], t, &free, drive, &mut friction)
+            self.solve_stick(&stuck[..count], t, &free, &mut friction)
         };
         let mut dx = [0.0; 2 + 2 * MAX_CONTACTS];
         dx[0] = x[1];
@@ -316,7 +311,7 @@ impl ModalSystem {
                 dx[2 + 2 * i] = x[3 + 2 * i];
                 dx[3 + 2 * i] = tip_accel;
             }
-            contact[i] = self.contact_motion(i, t, x, tip_accel, drive);
+            contact[i] = self.contact_motion(i, t, x, tip_accel);
         }
         Rates {
             dx,
@@ -338,7 +333,6 @@ impl ModalSystem {
         stuck: &[usize],
         t: f64,
         free: &[f64; MAX_CONTACTS],
-        drive: &StepDrive,
         friction: &mut [f64; MAX_CONTACTS],
     ) -> f64 {
         let sys = &self.system;
@@ -358,7 +352,7 @@ impl ModalSystem {
                 }
                 ContactTip::Modal(m) => {
                     let sigma = m.sign();
-                    let (_, dc) = drive.cross_at(j, t);
+                    let (_, dc) = m.cross_velocity(t);
                     a[(r + 1, 0)] = 1.0 - sigma * m.accel_gain();
                     a[(r + 1, r + 1)] = -sigma * m.force_gain();
                     b[r + 1] = sigma * free[j] + dc;
@@ -430,7 +424,7 @@ impl ModalSystem {
             }
             states[i] = match old[i] {
                 ContactState::Slip(_) => {
-                    self.snap_to_stick(&states, i, t, x, drive);
+                    self.snap_to_stick(&states, i, t, x);
                     ContactState::Stick
                 }
                 ContactState::Stick => ContactState::Slip(-r.friction[i].signum()),
@@ -440,22 +434,15 @@ impl ModalSystem {
         states
     }
 
-    fn snap_to_stick(
-        &self,
-        states: &[ContactState],
-        i: usize,
-        t: f64,
-        x: &mut State,
-        drive: &StepDrive,
-    ) {
+    fn snap_to_stick(&self, states: &[ContactState], i: usize, t: f64, x: &mut State) {
         let others_stick = states
             .iter()
             .enumerate()
             .any(|(j, s)| j != i && s.is_stick());
-        let (u, _) = self.contact_motion(i, t, x, 0.0, drive);
+        let (u, _) = self.contact_motion(i, t, x, 0.0);
         match &self.tips[i] {
             ContactTip::Modal(m) if others_stick => {
-                let (c, _) = drive.cross_at(i, t);
+                let (c, _) = m.cross_velocity(t);
                 x[3 + 2 * i] = m.sign() * (x[1] - c);
             }
             _ => x[1] = u,
@@ -492,7 +479,7 @@ impl ModalSystem {
         let mut states = vec![ContactState::Slip(1.0); n];
         let mut touching = Vec::new();
         for (i, s) in states.iter_mut().enumerate() {
-            let (u, _) = self.contact_motion(i, t, x, 0.0, drive);
+            let (u, _) = self.contact_motion(i, t, x, 0.0);
             let rel = x[1] - u;
             if rel.abs() <= 1e-14 * scale_v {
                 touching.push(i);
@@ -501,7 +488,7 @@ impl ModalSystem {
             }
         }
         for i in touching {
-            self.snap_to_stick(&states, i, t, x, drive);
+            self.snap_to_stick(&states, i, t, x);
             states[i] = ContactState::Stick;
         }
         self.release_overloaded(&mut states, t, x, drive);
