@@ -6,6 +6,7 @@
 
 use crate::poly::{illinois, Bracket};
 use crate::rom::{Device, IntegrationError, Trajectory};
+use rayon::prelude::*;
 use thiserror::Error;
 
 /// Why a map could not be analysed.
@@ -50,8 +51,7 @@ pub fn image(
     x: f64,
 ) -> Result<f64, IntegrationError> {
     let period = device.period();
-    let tr = device.simulate(tau, tau + period, x, reference)?;
-    Ok(tr.state(tau + period).v)
+    device.end_velocity(tau, tau + period, x, reference)
 }
 
 /// Sample the map at offset `tau` on `points` velocities spread evenly over
@@ -67,10 +67,11 @@ pub fn poincare_map(
     let xs: Vec<f64> = (0..points)
         .map(|k| lo + (hi - lo) * k as f64 / (points - 1) as f64)
         .collect();
-    let mut samples = Vec::with_capacity(points);
-    for &x in &xs {
-        samples.push((x, image(device, reference, tau, x)?));
-    }
+    // The samples are independent periods: in parallel (same results).
+    let samples: Vec<(f64, f64)> = xs
+        .par_iter()
+        .map(|&x| Ok((x, image(device, reference, tau, x)?)))
+        .collect::<Result<_, IntegrationError>>()?;
     let fixed_point = fixed_point(device, reference, tau, &samples)?;
     let min_distance = 1e-9 * (hi - lo);
     let contraction = samples

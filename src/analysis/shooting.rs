@@ -124,7 +124,7 @@ fn residual(
 /// Scale of state component `k` of `[v_b, y_1, v_1, y_2, v_2]`: the
 /// velocities sit at even indices, the deflections at odd ones.
 fn scale(spec: &ShootingSpec, k: usize) -> f64 {
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         spec.velocity_scale
     } else {
         spec.deflection_scale
@@ -140,7 +140,7 @@ fn norm(spec: &ShootingSpec, r: &DVector<f64>) -> f64 {
 }
 
 /// Newton's method on the period map from `start`. `None` when it does not
-/// converge to `spec.residual` within [`MAX_ITERATIONS`], or converges to
+/// converge to `spec.residual` within eight iterations, or converges to
 /// an unstable orbit.
 pub fn shoot(
     device: &ModalSystem,

@@ -163,7 +163,7 @@ pub enum Command {
     /// variants, through the instrument chains: one report with residuals in σ.
     Validate(validate::ValidateArgs),
     /// Size and rank the candidate explanations of an experiment's measured
-    /// number (its [explain] section): the size each needs, forward motion,
+    /// number (its `[explain]` section): the size each needs, forward motion,
     /// the measured velocity's spectrum, what a lab would measure.
     Explain(explain::ExplainArgs),
     /// Join the output directories of sweep shards into one sweep.

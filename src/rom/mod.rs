@@ -87,14 +87,33 @@ impl Device {
     ) -> Result<Trajectory, IntegrationError> {
         match self {
             Device::Prescribed(sys) => simulate(sys, t0, t1, v0),
-            Device::Voltage(v) => {
-                let tips = reference
-                    .and_then(|r| r.tip_states(t0))
-                    .unwrap_or_else(|| v.rest_tips(t0));
-                v.simulate(t0, t1, v0, &tips)
-            }
+            Device::Voltage(v) => v.simulate(t0, t1, v0, &start_tips(v, t0, reference)),
         }
     }
+
+    /// The body velocity at `t1` of [`Device::simulate`], m/s, without
+    /// keeping the trajectory of a voltage-driven device (the Poincaré
+    /// maps need only the end).
+    pub fn end_velocity(
+        &self,
+        t0: f64,
+        t1: f64,
+        v0: f64,
+        reference: Option<&Trajectory>,
+    ) -> Result<f64, IntegrationError> {
+        match self {
+            Device::Prescribed(_) => Ok(self.simulate(t0, t1, v0, reference)?.state(t1).v),
+            Device::Voltage(v) => Ok(v.end_state(t0, t1, v0, &start_tips(v, t0, reference))?.0),
+        }
+    }
+}
+
+/// The tip states a run of `v` from `t0` starts in: those of `reference`
+/// at `t0` (a previous run), or at rest under the voltage at `t0`.
+fn start_tips(v: &ModalSystem, t0: f64, reference: Option<&Trajectory>) -> Vec<BodyState> {
+    reference
+        .and_then(|r| r.tip_states(t0))
+        .unwrap_or_else(|| v.rest_tips(t0))
 }
 
 /// Model A with the legs' modal dynamics (MODEL §3): `plant` (its `drive`

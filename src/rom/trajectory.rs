@@ -14,6 +14,10 @@ use smallvec::SmallVec;
 pub type PerContact<T> = SmallVec<[T; 2]>;
 
 /// How the body moves on one segment.
+// Integrated steps are stored inline: a voltage-driven run is one segment
+// per DAC sample, and a box per step was a sixth of its time; prescribed
+// runs have a few segments per period, so their padding costs little.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Motion {
     /// All contacts slip: constant acceleration `accel` (m/s²).
