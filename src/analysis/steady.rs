@@ -3,7 +3,7 @@
 
 use super::shooting::{self, ShootingSpec, ShotOrbit};
 use crate::rom::dynamic::ModalSystem;
-use crate::rom::{Device, FrictionSystem, IntegrationError, Trajectory};
+use crate::rom::{Device, IntegrationError, Trajectory};
 
 /// A run from rest and where its periodic steady state begins.
 #[derive(Clone, Debug)]
@@ -228,7 +228,7 @@ fn shoot_at(
         t0: done as f64 * period,
         period,
         velocity_scale: scale,
-        deflection_scale: deflection_scale(m.system()),
+        deflection_scale: m.system().peak_tip_amplitude().max(f64::MIN_POSITIVE),
         residual: 0.1 * tolerance,
     };
     let start = shooting::state_at(m, tr, spec.t0);
@@ -243,13 +243,4 @@ fn shoot_at(
     keep_from(&mut out, spec.t0 - period);
     out.append(cycles);
     Ok(Some((out, Outcome::Shot(done + 1, orbit))))
-}
-
-/// The largest tip amplitude of the device's waveforms, m.
-fn deflection_scale(system: &FrictionSystem) -> f64 {
-    system
-        .contacts
-        .iter()
-        .map(|c| c.tip.amplitude())
-        .fold(f64::MIN_POSITIVE, f64::max)
 }

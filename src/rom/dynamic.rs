@@ -618,12 +618,7 @@ impl ModalSystem {
         mut record: Option<&mut Vec<Segment>>,
     ) -> Result<State, IntegrationError> {
         let period = self.system.period();
-        let scale_y = self
-            .system
-            .contacts
-            .iter()
-            .map(|c| c.tip.amplitude())
-            .fold(1e-12, f64::max);
+        let scale_y = self.system.peak_tip_amplitude().max(1e-12);
         let scale_v = self.velocity_scale();
         let mut atol = [0.0; 2 + 2 * MAX_CONTACTS];
         for (k, a) in atol.iter_mut().enumerate() {

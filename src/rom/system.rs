@@ -81,6 +81,14 @@ impl FrictionSystem {
             })
     }
 
+    /// Largest tip amplitude over all contacts, m (0 for none).
+    pub fn peak_tip_amplitude(&self) -> f64 {
+        self.contacts
+            .iter()
+            .map(|c| c.tip.amplitude())
+            .fold(0.0, f64::max)
+    }
+
     /// Largest tip acceleration magnitude over all contacts, m/s².
     pub fn peak_tip_acceleration(&self) -> f64 {
         self.contacts
