@@ -4,7 +4,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use piezostep::engine::run_engine;
 use piezostep::engine::EngineSetup;
-use piezostep::job::engine::engine_setup;
+use piezostep::job::engine::{engine_setup, run_3d};
 use piezostep::job::scene_device;
 use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
@@ -13,17 +13,104 @@ use std::path::{Path, PathBuf};
 /// A shipped scene set up for one driven cycle without settling (the
 /// figure is the cost per step).
 fn one_cycle(name: &str) -> (Scene, PathBuf, EngineSetup) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("scenes")
-        .join(name);
-    let scene = load_scene(
-        &path,
-        &["engine.settle_time=0".into(), "engine.cycles=2".into()],
-    )
-    .unwrap();
+    one_cycle_with(name, &[])
+}
+
+/// [`one_cycle`] with extra `--set` overrides.
+fn one_cycle_with(name: &str, overrides: &[&str]) -> (Scene, PathBuf, EngineSetup) {
+    let path = scene_path(name);
+    let mut sets = vec!["engine.settle_time=0".to_string(), "engine.cycles=2".into()];
+    sets.extend(overrides.iter().map(|s| s.to_string()));
+    let scene = load_scene(&path, &sets).unwrap();
     let mut setup = engine_setup(&scene, &path).unwrap();
     setup.duration = 1.0 / scene.drive.frequency;
     (scene, path, setup)
+}
+
+fn scene_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(name)
+}
+
+/// Engine settings compared per simulated second, per scene: the fixed
+/// step of the engine before this work with Rapier's own contact
+/// prediction distance (2 cm: the baseline), the same fixed step with the
+/// engine's 0.1 mm, one solver iteration, event location at a base step
+/// ten times longer, and event location with one iteration.
+fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
+    let (fixed, located) = match name {
+        "tripod.toml" => (
+            vec!["engine.dt=1e-5"],
+            vec!["engine.dt=1e-4", "engine.min_dt=1e-6"],
+        ),
+        _ => (
+            vec!["engine.dt=1e-6"],
+            vec!["engine.dt=1e-5", "engine.min_dt=2e-7"],
+        ),
+    };
+    let with = |a: &[&'static str], b: &[&'static str]| [a, b].concat();
+    vec![
+        (
+            "before_fixed_rapier_prediction",
+            with(&fixed, &["engine.prediction_distance=0.02"]),
+        ),
+        ("fixed", fixed.clone()),
+        (
+            "fixed_one_iteration",
+            with(&fixed, &["engine.solver_iterations=1"]),
+        ),
+        ("event_located", located.clone()),
+        (
+            "event_located_one_iteration",
+            with(&located, &["engine.solver_iterations=1"]),
+        ),
+    ]
+}
+
+/// Cost of one simulated second of each shipped scene under each of
+/// [`settings`] (criterion times one drive cycle; × frequency = per
+/// simulated second), with each setting's accuracy against the ROM from a
+/// full run of the scene printed beside it.
+fn speed(c: &mut Criterion) {
+    for name in ["tripod.toml", "stage.toml"] {
+        let mut group = c.benchmark_group(format!("speed/{}", name.trim_end_matches(".toml")));
+        group.sample_size(10);
+        for (label, overrides) in settings(name) {
+            print_accuracy(name, label, &overrides);
+            let (scene, _, setup) = one_cycle_with(name, &overrides);
+            group.throughput(criterion::Throughput::Elements(
+                scene.drive.frequency as u64,
+            ));
+            group.bench_function(label, |b| {
+                b.iter(|| black_box(run_engine(&setup, 1000, |_| {}).unwrap().records.len()))
+            });
+        }
+        group.finish();
+    }
+}
+
+/// v̄ and p2p velocity of a full run of the scene against its ROM.
+fn print_accuracy(name: &str, label: &str, overrides: &[&str]) {
+    let path = scene_path(name);
+    let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let scene = load_scene(&path, &sets).unwrap();
+    let report = run_3d(&scene, &path, |_| {}).unwrap();
+    let err = |k: &str| {
+        report
+            .summary
+            .relative_error
+            .get(k)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    eprintln!(
+        "accuracy {name} {label}: v̄ {:+.3} % p2p velocity {:+.3} % against the ROM (per cycle: {} steps)",
+        100.0 * err("mean_velocity"),
+        100.0 * err("p2p_velocity"),
+        (report.setup.duration / report.setup.solver.dt).round() as usize
+            / scene.engine.as_ref().map_or(1, |e| e.cycles)
+    );
 }
 
 fn engine(c: &mut Criterion) {
@@ -72,5 +159,5 @@ fn tips(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, engine, tips);
+criterion_group!(benches, speed, engine, tips);
 criterion_main!(benches);

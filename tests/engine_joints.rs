@@ -43,6 +43,8 @@ fn pendulum(joint: &str, limits: &str) -> EngineSetup {
             iterations: 4,
             contact_frequency: 3000.0,
             contact_damping: 1.0,
+            prediction_distance: 1e-4,
+            min_dt: None,
         },
     }
 }

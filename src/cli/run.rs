@@ -52,6 +52,13 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
         "piezostep run — scene '{}', model {} ({} steps of {:e} s in {:.1} s)",
         s.scene, s.model, s.steps, s.dt, s.wall_time
     );
+    let n = &s.step_counts;
+    if n.taken != s.steps {
+        println!(
+            "  event location: {} steps taken, {} rejected, {} refined",
+            n.taken, n.rejected, n.refined
+        );
+    }
     let rel = |k: &str| {
         s.relative_error
             .get(k)

@@ -182,16 +182,16 @@ impl TipDrives {
         }
     }
 
-    /// Tip speed along each actuator's axis at the end of the step ending
-    /// at `t`, advancing the voltage-driven tips.
+    /// Tip speed along each actuator's axis at the end of the step of
+    /// `dt` s ending at `t`, advancing the voltage-driven tips.
     pub fn speeds(
         &mut self,
         setup: &EngineSetup,
         world: &World,
         tracker: &ContactTracker,
         t: f64,
+        dt: f64,
     ) -> Vec<f64> {
-        let dt = setup.solver.dt;
         let sticking: Vec<bool> = (0..setup.actuators.len())
             .map(|a| actuator_sticks(world, tracker, a))
             .collect();
@@ -238,8 +238,8 @@ impl TipDrives {
         speeds
     }
 
-    /// After a Rapier step: measure each voltage-driven actuator's forcing
-    /// (`tracker` already updated with `samples`).
+    /// After a Rapier step of `dt` s: measure each voltage-driven
+    /// actuator's forcing (`tracker` already updated with `samples`).
     ///
     /// Actuators on one signal get the mean over that signal's actuators.
     /// Rapier's contacts are rigid, so how friction splits among contacts
@@ -257,8 +257,8 @@ impl TipDrives {
         world: &World,
         tracker: &mut ContactTracker,
         samples: &mut [ContactSample],
+        dt: f64,
     ) {
-        let dt = setup.solver.dt;
         let mut carrier_accel = vec![0.0; setup.actuators.len()];
         for (a, accel) in carrier_accel.iter_mut().enumerate() {
             let v = axis_velocities(world, samples, a);

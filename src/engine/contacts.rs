@@ -13,7 +13,9 @@
 //! its sliding direction reverses within a step. `v_tol = ½ μ_k g dt` is half
 //! the sliding-speed change one step of kinetic friction produces, so a
 //! slipping contact cannot pass through zero without being caught, while a
-//! sticking contact's solver residual (≪ 1e-9 m/s) stays far below it.
+//! sticking contact's solver residual (≪ 1e-9 m/s) stays far below it. `dt`
+//! is the step just taken: with event location (see [`super::run`]) steps
+//! shrink near a switch, and so does the tolerance.
 
 use super::build::World;
 use rapier3d_f64::geometry::{NarrowPhase, PairContacts};
@@ -48,17 +50,27 @@ pub struct ContactSample {
 pub struct ContactTracker {
     stick: Vec<bool>,
     last_sliding: Vec<Vector>,
-    v_tol: f64,
+    /// `v_tol` per second of step, m/s².
+    v_tol_rate: f64,
+    /// The step last measured, s.
+    step: f64,
 }
 
 impl ContactTracker {
-    /// `n` contacts, all sticking (at rest) to begin with.
-    pub fn new(n: usize, v_tol: f64) -> Self {
+    /// `n` contacts, all sticking (at rest) to begin with; `v_tol_rate`
+    /// times the step is the tolerance (`½ μ_k g`, m/s²), `dt` the first step.
+    pub fn new(n: usize, v_tol_rate: f64, dt: f64) -> Self {
         ContactTracker {
             stick: vec![true; n],
             last_sliding: vec![Vector::ZERO; n],
-            v_tol,
+            v_tol_rate,
+            step: dt,
         }
+    }
+
+    /// The stick/slip state of every contact.
+    pub fn states(&self) -> &[bool] {
+        &self.stick
     }
 
     /// Mark every touching contact as sticking (the device is at rest).
@@ -74,9 +86,15 @@ impl ContactTracker {
         self.stick[i]
     }
 
-    /// Sliding speed below which a contact counts as sticking, m/s.
+    /// `v_tol` per second of step, m/s².
+    pub fn v_tol_rate(&self) -> f64 {
+        self.v_tol_rate
+    }
+
+    /// Sliding speed below which a contact counts as sticking after the
+    /// step last measured, m/s.
     pub fn v_tol(&self) -> f64 {
-        self.v_tol
+        self.v_tol_rate * self.step
     }
 
     /// Impose contact `i`'s state (a group decision, see
@@ -93,6 +111,8 @@ impl ContactTracker {
         tip_velocity: &[Vector],
         params: &rapier3d_f64::dynamics::IntegrationParameters,
     ) -> Vec<ContactSample> {
+        self.step = params.dt;
+        let v_tol = self.v_tol();
         (0..world.driven.len())
             .map(|i| {
                 let mut s = measure(world, narrow, i, tip_velocity[i], params);
@@ -101,9 +121,9 @@ impl ContactTracker {
                 let speed = v.length();
                 let reversed = v.dot(self.last_sliding[i]) < 0.0;
                 self.stick[i] = if self.stick[i] {
-                    speed <= self.v_tol
+                    speed <= v_tol
                 } else {
-                    speed <= self.v_tol || reversed
+                    speed <= v_tol || reversed
                 };
                 if !s.touching {
                     self.stick[i] = false;

@@ -25,7 +25,6 @@ use rapier3d_f64::dynamics::RigidBody;
 use rapier3d_f64::geometry::ColliderHandle;
 use rapier3d_f64::math::Vector;
 use rapier3d_f64::pipeline::{ContactModificationContext, PhysicsHooks};
-use std::collections::HashMap;
 use std::sync::Mutex;
 
 /// What the hook imposes at one driven collider during the next step.
@@ -64,17 +63,31 @@ fn effective_mass_times(body: &RigidBody, p: Vector, s: Vector) -> Vector {
 /// The hooks' shared state: one entry per driven collider.
 #[derive(Debug, Default)]
 pub struct TipHooks {
-    index: HashMap<ColliderHandle, usize>,
+    /// Driven slot of each collider, indexed by the collider's arena index
+    /// (the hook runs for every solver contact each step: a direct look-up,
+    /// not a hash).
+    index: Vec<Option<usize>>,
     tips: Mutex<Vec<TipContact>>,
 }
 
 impl TipHooks {
     /// Hooks for the driven colliders `colliders` (in order).
     pub fn new(colliders: &[ColliderHandle]) -> Self {
+        let arena = |c: &ColliderHandle| c.into_raw_parts().0 as usize;
+        let mut index = vec![None; colliders.iter().map(|c| arena(c) + 1).max().unwrap_or(0)];
+        for (i, c) in colliders.iter().enumerate() {
+            index[arena(c)] = Some(i);
+        }
         TipHooks {
-            index: colliders.iter().enumerate().map(|(i, c)| (*c, i)).collect(),
+            index,
             tips: Mutex::new(vec![TipContact::default(); colliders.len()]),
         }
+    }
+
+    /// The driven slot of collider `c`, if it is driven.
+    fn slot(&self, c: ColliderHandle) -> Option<usize> {
+        let (i, _) = c.into_raw_parts();
+        self.index.get(i as usize).copied().flatten()
     }
 
     /// Set what each driven collider imposes during the next step.
@@ -88,12 +101,9 @@ impl TipHooks {
 
 impl PhysicsHooks for TipHooks {
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
-        let (slot, sign) = match (
-            self.index.get(&context.collider1),
-            self.index.get(&context.collider2),
-        ) {
-            (Some(&i), _) => (i, 1.0),
-            (None, Some(&i)) => (i, -1.0),
+        let (slot, sign) = match (self.slot(context.collider1), self.slot(context.collider2)) {
+            (Some(i), _) => (i, 1.0),
+            (None, Some(i)) => (i, -1.0),
             (None, None) => return,
         };
         let tip = self.tips.lock().expect("hook state lock")[slot];

@@ -23,7 +23,7 @@ pub mod run;
 use crate::model::DeviceDescription;
 use crate::waveform::Waveform;
 
-pub use run::{run_engine, EngineRun, StepRecord};
+pub use run::{run_engine, EngineRun, StepCounts, StepRecord, Switch};
 
 /// One driven joint: its tip moves along the joint axis with `drive`, or
 /// under `dynamics` when voltage-driven.
@@ -52,6 +52,11 @@ pub struct SolverSettings {
     pub contact_frequency: f64,
     /// Contact spring damping ratio.
     pub contact_damping: f64,
+    /// Gap below which Rapier generates (speculative) contact points, m.
+    pub prediction_distance: f64,
+    /// Event location: the shortest step a stick/slip switch is located
+    /// to, s (`dt` is then the largest step); `None` = fixed steps of `dt`.
+    pub min_dt: Option<f64>,
 }
 
 /// Everything the engine needs, engine-neutral.

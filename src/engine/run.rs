@@ -7,10 +7,10 @@ use super::hooks::{TipContact, TipHooks};
 use super::EngineSetup;
 use nalgebra::Isometry3;
 use rapier3d_f64::dynamics::{
-    CCDSolver, FrictionModel, IntegrationParameters, IslandManager, MultibodyJointSet, SoftBodySet,
-    SpringCoefficients,
+    CCDSolver, FrictionModel, ImpulseJointSet, IntegrationParameters, IslandManager,
+    MultibodyJointSet, RigidBodySet, SoftBodySet, SpringCoefficients,
 };
-use rapier3d_f64::geometry::{BroadPhaseBvh, NarrowPhase};
+use rapier3d_f64::geometry::{BroadPhaseBvh, ColliderSet, NarrowPhase};
 use rapier3d_f64::math::Vector;
 use rapier3d_f64::pipeline::PhysicsPipeline;
 
@@ -63,6 +63,10 @@ pub struct EngineRun {
     pub stick_mask: Vec<u64>,
     /// Time step, s.
     pub dt: f64,
+    /// Steps taken, rejected and refined while driven.
+    pub steps: StepCounts,
+    /// Every stick/slip switch while driven, in time order.
+    pub switches: Vec<Switch>,
 }
 
 impl EngineRun {
@@ -90,6 +94,13 @@ impl EngineRun {
 ///   tolerance, which does not enter tangential motion;
 /// - stiff contacts (`contact_frequency`, default 3 kHz, far above the drive
 ///   and its harmonics) so the static sinking `g/ω²` is ~0.03 µm;
+/// - a contact prediction distance of its own (`prediction_distance`,
+///   default 0.1 mm): Rapier's default, 2 cm at `length_unit = 1`, turned
+///   every collider within 2 cm of the track or the flanks (the tripod's
+///   legs and crossbar, the stage's plates and far flanks) into speculative
+///   contact constraints that carry no force but cost solver time: 20 of
+///   the tripod's 23 solver contacts, 80 of the stage's 84. The gap only
+///   needs to exceed what two bodies close in one step (µm at most);
 /// - no contact clustering (per-point impulses are read back) and no
 ///   recycling (the contact points follow µm motion exactly);
 /// - bodies never sleep (a sticking body is at rest relative to a moving tip).
@@ -105,12 +116,42 @@ pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
         contact_clustering: false,
         contact_recycling: false,
         length_unit: 1.0,
+        normalized_prediction_distance: s.prediction_distance,
         ..IntegrationParameters::default()
     }
 }
 
 /// Why a run failed.
 pub type EngineError = BuildError;
+
+/// Steps the engine took while driven.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct StepCounts {
+    /// Steps accepted (base steps and the pieces they were cut into).
+    pub taken: usize,
+    /// Steps rolled back because a contact switched between stick and
+    /// slip inside them (event location).
+    pub rejected: usize,
+    /// Accepted steps shorter than the base step `engine.dt`: a switch
+    /// being located, or the rest of a base step after one or after a
+    /// turning point of the drive.
+    pub refined: usize,
+    /// Switches in steps longer than the floor that had no snapshot to
+    /// roll back to (the guard judged a switch impossible; expected 0).
+    pub unlocated: usize,
+}
+
+/// A contact changing between stick and slip while driven.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Switch {
+    /// End of the step in which it switched, s (with event location that
+    /// step is at most `engine.min_dt` long).
+    pub t: f64,
+    /// Contact index (order of [`EngineRun::contact_names`]).
+    pub contact: usize,
+    /// The new state: true = sticks.
+    pub stick: bool,
+}
 
 /// Run the engine: settle, then drive for `setup.duration`.
 /// `contact_every` decimates the contact samples; `progress` gets the
@@ -120,88 +161,38 @@ pub fn run_engine(
     contact_every: usize,
     mut progress: impl FnMut(f64),
 ) -> Result<EngineRun, EngineError> {
-    let mut world = build_world(setup)?;
-    apply_preload(setup, &mut world);
-    let params = integration_parameters(setup);
-    let gravity = Vector::new(setup.gravity[0], setup.gravity[1], setup.gravity[2]);
+    let mut stepper = Stepper::new(setup)?;
+    let initial = stepper.world.initial_com.into();
+    stepper.settle();
+    let settled: [f64; 3] = stepper.world.bodies[stepper.world.moving]
+        .center_of_mass()
+        .into();
     let dt = setup.solver.dt;
-    let mut sim = Simulation::default();
-    let hooks = TipHooks::new(&world.driven.iter().map(|d| d.collider).collect::<Vec<_>>());
-    let g = gravity.length();
-    let mut tracker = ContactTracker::new(world.driven.len(), 0.5 * setup.mu_k * g * dt);
-    let initial = world.initial_com.into();
-    let settle_steps = (setup.settle_time / dt).round() as usize;
-    let mut last = vec![ContactSample::default(); world.driven.len()];
-    // Settle with gravity along the track normal for the first half, then
-    // turn it smoothly to the tilted direction: a device put down on an
-    // incline has loaded contacts before the downhill pull acts on it.
-    // (Placed exactly touching, its contacts carry no load in the first
-    // steps, and a tangential pull then would start a slide that static
-    // friction, once loaded, should have prevented.)
-    let normal = Vector::new(0.0, 0.0, -g);
-    let settle_gravity = |k: usize| -> Vector {
-        if setup.release {
-            return normal;
-        }
-        let s = ((2.0 * k as f64 / settle_steps.max(1) as f64) - 1.0).clamp(0.0, 1.0);
-        let s = s * s * (3.0 - 2.0 * s);
-        (normal * (1.0 - s) + gravity * s).normalize() * g
-    };
-    let mut drives = TipDrives::new(setup);
-    let level = setup.release || (setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0);
-    let at_rest = vec![0.0; setup.actuators.len()];
-    for k in 0..settle_steps {
-        let mut tips = tip_contacts(setup, &world, &tracker, &last, &at_rest, &drives);
-        if k < settle_steps / 2 || level {
-            // Frictionless while the contacts load: otherwise the small
-            // slides of touch-down are locked in by static friction as a
-            // self-equilibrated pattern (measured on the tripod: ±0.04 N
-            // along y and ±0.05 N across, 70–90 % of μ_s N), which makes
-            // the legs break away one by one. Friction is on before the
-            // tilt is ramped in, so a tilted device is held from the start.
-            tips.iter_mut().for_each(|t| t.friction = 0.0);
-        }
-        hooks.set(&tips);
-        sim.step(&mut world, &params, settle_gravity(k + 1), &hooks);
-        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
-        last = tracker.update(&world, &sim.narrow, &w, &params);
-    }
-    tracker.stick_touching(&last);
-    drives.start(setup, &world, &tracker, &last);
-    let settled: [f64; 3] = world.bodies[world.moving].center_of_mass().into();
     let steps = (setup.duration / dt).round() as usize;
     let mut records = Vec::with_capacity(steps + 1);
-    records.push(record(&world, 0.0));
-    let mut frames = vec![frame(&world, 0, &last)];
+    records.push(record(&stepper.world, 0.0));
+    let mut frames = vec![frame(&stepper.world, 0, &stepper.last)];
     let mut stick_mask = Vec::with_capacity(steps);
-    let mut touched = vec![false; world.driven.len()];
+    let mut touched = vec![false; stepper.world.driven.len()];
     let report = (steps / 100).max(1);
     for k in 0..steps {
-        // Impose the tip velocity at the end of the step: the solver works on
-        // end-of-step velocities (as the fixed-step reference does).
         let t_end = (k + 1) as f64 * dt;
-        let speeds = drives.speeds(setup, &world, &tracker, t_end);
-        let tips = tip_contacts(setup, &world, &tracker, &last, &speeds, &drives);
-        hooks.set(&tips);
-        sim.step(&mut world, &params, gravity, &hooks);
-        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
-        let mut samples = tracker.update(&world, &sim.narrow, &w, &params);
-        drives.measure(setup, &world, &mut tracker, &mut samples);
+        stepper.advance(k as f64 * dt, t_end);
         let mut mask = 0u64;
-        for (i, s) in samples.iter().enumerate() {
+        for (i, s) in stepper.last.iter().enumerate() {
             touched[i] |= s.touching;
             mask |= (s.stick as u64) << i.min(63);
         }
         stick_mask.push(mask);
-        records.push(record(&world, t_end));
+        records.push(record(&stepper.world, t_end));
         if (k + 1) % contact_every == 0 {
-            frames.push(frame(&world, k + 1, &samples));
+            frames.push(frame(&stepper.world, k + 1, &stepper.last));
         }
-        last = samples;
         if k % report == 0 {
             progress(k as f64 / steps as f64);
         }
     }
+    let world = &stepper.world;
     Ok(EngineRun {
         records,
         frames,
@@ -213,7 +204,297 @@ pub fn run_engine(
         initial_position: initial,
         stick_mask,
         dt,
+        steps: stepper.counts,
+        switches: stepper.switches,
     })
+}
+
+/// The world being driven and everything a step changes.
+struct Stepper<'a> {
+    setup: &'a EngineSetup,
+    world: World,
+    sim: Simulation,
+    hooks: TipHooks,
+    params: IntegrationParameters,
+    gravity: Vector,
+    tracker: ContactTracker,
+    drives: TipDrives,
+    /// The contacts after the last step.
+    last: Vec<ContactSample>,
+    counts: StepCounts,
+    switches: Vec<Switch>,
+    /// Per contact: how fast its sliding velocity changed over the last
+    /// accepted step, m/s².
+    sliding_rate: Vec<f64>,
+    /// Accepted steps since the last switch.
+    since_switch: usize,
+}
+
+/// What a rollback restores: the state of [`Stepper`] before a step.
+#[derive(Clone)]
+struct Snapshot {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    joints: ImpulseJointSet,
+    sim: Simulation,
+    tracker: ContactTracker,
+    drives: TipDrives,
+    last: Vec<ContactSample>,
+}
+
+impl<'a> Stepper<'a> {
+    fn new(setup: &'a EngineSetup) -> Result<Self, EngineError> {
+        let mut world = build_world(setup)?;
+        apply_preload(setup, &mut world);
+        let params = integration_parameters(setup);
+        let gravity = Vector::new(setup.gravity[0], setup.gravity[1], setup.gravity[2]);
+        let hooks = TipHooks::new(&world.driven.iter().map(|d| d.collider).collect::<Vec<_>>());
+        let n = world.driven.len();
+        let tracker = ContactTracker::new(n, 0.5 * setup.mu_k * gravity.length(), setup.solver.dt);
+        Ok(Stepper {
+            setup,
+            world,
+            sim: Simulation::default(),
+            hooks,
+            params,
+            gravity,
+            tracker,
+            drives: TipDrives::new(setup),
+            last: vec![ContactSample::default(); n],
+            counts: StepCounts::default(),
+            switches: Vec::new(),
+            sliding_rate: vec![0.0; n],
+            since_switch: 0,
+        })
+    }
+
+    /// Let the device settle on its contacts (fixed steps of `engine.dt`),
+    /// then start the tips from the settled state.
+    fn settle(&mut self) {
+        let setup = self.setup;
+        let g = self.gravity.length();
+        let settle_steps = (setup.settle_time / setup.solver.dt).round() as usize;
+        // Settle with gravity along the track normal for the first half, then
+        // turn it smoothly to the tilted direction: a device put down on an
+        // incline has loaded contacts before the downhill pull acts on it.
+        // (Placed exactly touching, its contacts carry no load in the first
+        // steps, and a tangential pull then would start a slide that static
+        // friction, once loaded, should have prevented.)
+        let normal = Vector::new(0.0, 0.0, -g);
+        let gravity = self.gravity;
+        let settle_gravity = |k: usize| -> Vector {
+            if setup.release {
+                return normal;
+            }
+            let s = ((2.0 * k as f64 / settle_steps.max(1) as f64) - 1.0).clamp(0.0, 1.0);
+            let s = s * s * (3.0 - 2.0 * s);
+            (normal * (1.0 - s) + gravity * s).normalize() * g
+        };
+        let level = setup.release || (setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0);
+        let at_rest = vec![0.0; setup.actuators.len()];
+        for k in 0..settle_steps {
+            let w = &self.world;
+            let mut tips =
+                tip_contacts(setup, w, &self.tracker, &self.last, &at_rest, &self.drives);
+            if k < settle_steps / 2 || level {
+                // Frictionless while the contacts load: otherwise the small
+                // slides of touch-down are locked in by static friction as a
+                // self-equilibrated pattern (measured on the tripod: ±0.04 N
+                // along y and ±0.05 N across, 70–90 % of μ_s N), which makes
+                // the legs break away one by one. Friction is on before the
+                // tilt is ramped in, so a tilted device is held from the start.
+                tips.iter_mut().for_each(|t| t.friction = 0.0);
+            }
+            self.hooks.set(&tips);
+            let params = &self.params;
+            self.sim
+                .step(&mut self.world, params, settle_gravity(k + 1), &self.hooks);
+            let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
+            self.last = self
+                .tracker
+                .update(&self.world, &self.sim.narrow, &w, params);
+        }
+        self.tracker.stick_touching(&self.last);
+        self.drives
+            .start(setup, &self.world, &self.tracker, &self.last);
+    }
+
+    /// Drive from `t0` to `t1` (one base step `engine.dt`): in one step, or,
+    /// with event location (`engine.min_dt`), in as many as it takes to
+    /// place every stick/slip switch within a step of at most `min_dt` and
+    /// to step onto the drive's turning points.
+    ///
+    /// Location is by bisection with rollback: a step in which any contact
+    /// changes state is undone (the Rapier sets, narrow phase, islands and
+    /// our contact and tip states are restored from a snapshot) and retaken
+    /// at half the length, until the step that switches is at the floor;
+    /// the rest of the base step is then taken whole (and cut again if
+    /// another switch falls in it).
+    ///
+    /// The snapshot is skipped when no switch can happen in the step (see
+    /// [`Stepper::switch_possible`]): cloning the world costs about as much
+    /// as a step.
+    fn advance(&mut self, t0: f64, t1: f64) {
+        let Some(floor) = self.setup.solver.min_dt else {
+            let before = self.tracker.states().to_vec();
+            self.step(t1, t1 - t0);
+            self.counts.taken += 1;
+            self.log_switches(&before, t1);
+            return;
+        };
+        let base = t1 - t0;
+        let (mut t, mut h) = (t0, base);
+        // Once a switch has been found in this base step, every piece of
+        // it is snapshotted (the guard's rate is no guide there).
+        let mut locating = false;
+        while t1 - t > 0.5 * floor {
+            let end = self.step_end(t, h, t1, floor);
+            let step = end - t;
+            let before = self.tracker.states().to_vec();
+            let sliding: Vec<Vector> = self.last.iter().map(|s| Vector::from(s.sliding)).collect();
+            // A step within 1.5 floors counts as at the floor (so the
+            // halving, whose end may snap onto `t1`, always terminates).
+            let above_floor = step > 1.5 * floor;
+            let guarded = locating || self.switch_possible(step);
+            let snapshot = (above_floor && guarded).then(|| self.snapshot());
+            self.step(end, step);
+            let switched = self.tracker.states() != before.as_slice();
+            match (switched, snapshot) {
+                (true, Some(s)) => {
+                    self.restore(s);
+                    self.counts.rejected += 1;
+                    locating = true;
+                    h = (0.5 * step).max(floor);
+                    continue;
+                }
+                (true, None) if above_floor => self.counts.unlocated += 1,
+                _ => {}
+            }
+            for (rate, (s, old)) in self
+                .sliding_rate
+                .iter_mut()
+                .zip(self.last.iter().zip(&sliding))
+            {
+                *rate = (Vector::from(s.sliding) - *old).length() / step;
+            }
+            self.since_switch = if switched { 0 } else { self.since_switch + 1 };
+            self.counts.taken += 1;
+            if step < base * (1.0 - 1e-9) {
+                self.counts.refined += 1;
+            }
+            t = end;
+            if switched {
+                self.log_switches(&before, end);
+                h = t1 - t;
+            }
+        }
+    }
+
+    /// Whether a contact may switch in a step of `h` s: right after a
+    /// switch, while any touching contact sticks (break-away depends on
+    /// forces the solver has yet to find), or when a slipping contact's
+    /// sliding speed is within reach of zero — twice what its last rate of
+    /// change would take off in `h`, plus twice the tolerance (the drive is
+    /// C³, so that rate changes little within a step).
+    fn switch_possible(&self, h: f64) -> bool {
+        if self.since_switch < 2 {
+            return true;
+        }
+        let v_tol = self.tracker.v_tol_rate() * h;
+        self.last
+            .iter()
+            .zip(&self.sliding_rate)
+            .enumerate()
+            .any(|(i, (s, rate))| {
+                s.touching
+                    && (self.tracker.sticks(i)
+                        || Vector::from(s.sliding).length() <= 2.0 * (rate * h + v_tol))
+            })
+    }
+
+    /// Where a step from `t` of at most `h` ends: not past `t1` (nor within
+    /// half the floor of it) and not past the next turning point of any
+    /// actuator's drive.
+    fn step_end(&self, t: f64, h: f64, t1: f64, floor: f64) -> f64 {
+        let mut end = if t1 - (t + h) < 0.5 * floor {
+            t1
+        } else {
+            t + h
+        };
+        for a in &self.setup.actuators {
+            let turn = a.drive.piece(t + 0.5 * floor).end;
+            if turn < end - 0.5 * floor {
+                end = turn;
+            }
+        }
+        end
+    }
+
+    /// One driven step of `h` s ending at `t_end`.
+    fn step(&mut self, t_end: f64, h: f64) {
+        let setup = self.setup;
+        self.params.dt = h;
+        // Impose the tip velocity at the end of the step: the solver works on
+        // end-of-step velocities (as the fixed-step reference does).
+        let speeds = self
+            .drives
+            .speeds(setup, &self.world, &self.tracker, t_end, h);
+        let tips = tip_contacts(
+            setup,
+            &self.world,
+            &self.tracker,
+            &self.last,
+            &speeds,
+            &self.drives,
+        );
+        self.hooks.set(&tips);
+        self.sim
+            .step(&mut self.world, &self.params, self.gravity, &self.hooks);
+        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
+        let mut samples = self
+            .tracker
+            .update(&self.world, &self.sim.narrow, &w, &self.params);
+        self.drives
+            .measure(setup, &self.world, &mut self.tracker, &mut samples, h);
+        self.last = samples;
+    }
+
+    /// Record the contacts whose state differs from `before` after the
+    /// step ending at `t`.
+    fn log_switches(&mut self, before: &[bool], t: f64) {
+        let now = self.tracker.states();
+        for (contact, (&was, &is)) in before.iter().zip(now).enumerate() {
+            if was != is {
+                self.switches.push(Switch {
+                    t,
+                    contact,
+                    stick: is,
+                });
+            }
+        }
+    }
+
+    fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            bodies: self.world.bodies.clone(),
+            colliders: self.world.colliders.clone(),
+            joints: self.world.joints.clone(),
+            sim: self.sim.clone(),
+            tracker: self.tracker.clone(),
+            drives: self.drives.clone(),
+            last: self.last.clone(),
+        }
+    }
+
+    fn restore(&mut self, s: Snapshot) {
+        self.world.bodies = s.bodies;
+        self.world.colliders = s.colliders;
+        self.world.joints = s.joints;
+        self.sim = s.sim;
+        self.tracker = s.tracker;
+        self.drives = s.drives;
+        self.last = s.last;
+    }
 }
 
 /// Preload springs: constant forces on the moving body above each actuator's
@@ -299,7 +580,8 @@ fn record(world: &World, t: f64) -> StepRecord {
     }
 }
 
-/// Rapier's per-world state other than bodies and colliders.
+/// Rapier's per-world state other than bodies, colliders and joints (the
+/// pipeline holds only scratch buffers, so a clone starts it empty).
 #[derive(Default)]
 struct Simulation {
     pipeline: PhysicsPipeline,
@@ -309,6 +591,20 @@ struct Simulation {
     multibody_joints: MultibodyJointSet,
     soft_bodies: SoftBodySet,
     ccd: CCDSolver,
+}
+
+impl Clone for Simulation {
+    fn clone(&self) -> Self {
+        Simulation {
+            pipeline: PhysicsPipeline::default(),
+            islands: self.islands.clone(),
+            broad: self.broad.clone(),
+            narrow: self.narrow.clone(),
+            multibody_joints: self.multibody_joints.clone(),
+            soft_bodies: self.soft_bodies.clone(),
+            ccd: self.ccd.clone(),
+        }
+    }
 }
 
 impl Simulation {

@@ -84,13 +84,29 @@ pub fn engine_setup_with_tips(
         release: false,
         duration: e.cycles as f64 / scene.drive.frequency,
         solver: SolverSettings {
-            dt: e.dt,
+            dt: base_step(e, scene.drive.frequency),
             iterations: e.solver_iterations,
             contact_frequency: e.contact_frequency,
             contact_damping: e.contact_damping,
+            prediction_distance: e.prediction_distance,
+            min_dt: e.event_location(),
         },
     };
     Ok((setup, tips_summary))
+}
+
+/// The engine's base step, s: `engine.dt`, or with event location the
+/// longest step ≤ `engine.dt` that divides the drive period. (The series
+/// and its cycles are read on the base-step grid; at T/200 a period that is
+/// not a whole number of steps is off by < 0.25 %, but at the long base
+/// steps event location allows — 71.4 per period for the tripod at 140 Hz
+/// and 1e-4 s — the cycles would drift through the drive.)
+pub fn base_step(e: &crate::scene::Engine, frequency: f64) -> f64 {
+    let period = 1.0 / frequency;
+    match e.event_location() {
+        Some(_) => period / (period / e.dt * (1.0 - 1e-12)).ceil(),
+        None => e.dt,
+    }
 }
 
 /// How a 3-D run's tips are driven.
@@ -135,7 +151,9 @@ impl TipPlan {
         }
         let plan = voltage::plan_inputs(scene, path, voltage::input_name(scene))?;
         let period = 1.0 / scene.drive.frequency;
-        let per_step = (period / e.dt).round().max(1.0) as usize;
+        let per_step = (period / base_step(e, scene.drive.frequency))
+            .round()
+            .max(1.0) as usize;
         let played: Vec<SampledSignal> = super::actual_inputs(scene, &plan.inputs)
             .iter()
             .map(|input| match input {
@@ -253,8 +271,11 @@ pub struct EngineSummary {
     pub model: String,
     /// Time step, s.
     pub dt: f64,
-    /// Driven steps.
+    /// Driven steps of `dt` (the time grid of the series).
     pub steps: usize,
+    /// Steps the engine took, rejected and refined (event location cuts
+    /// base steps at stick/slip switches; without it taken = steps).
+    pub step_counts: crate::engine::StepCounts,
     /// Per contact.
     pub contacts: Vec<ContactSummary>,
     /// 3-D-only effects.
@@ -367,6 +388,7 @@ pub fn run_3d(
         model: setup.description.file.display().to_string(),
         dt: run.dt,
         steps: run.records.len() - 1,
+        step_counts: run.steps,
         steady: settling.steady,
         rom_note: rom_note(scene, &tips),
         tips,

@@ -202,8 +202,13 @@ pub struct Engine {
     /// device's `tip` for all.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tips: Option<Vec<TipMode>>,
-    /// Time step, s (at most T/200 of the drive period).
+    /// Time step, s (at most T/200 of the drive period; T/100 with event
+    /// location). With `min_dt`, the largest step.
     pub dt: f64,
+    /// Event location: the shortest step a stick/slip switch is located
+    /// to, s (dt/1000 ≤ min_dt < dt); omitted or 0 = fixed steps of `dt`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_dt: Option<f64>,
     /// Drive cycles simulated; the last one is analysed.
     #[serde(default = "default_engine_cycles")]
     pub cycles: usize,
@@ -219,6 +224,9 @@ pub struct Engine {
     /// Contact spring damping ratio.
     #[serde(default = "one")]
     pub contact_damping: f64,
+    /// Gap below which the engine generates contact points, m.
+    #[serde(default = "default_prediction_distance")]
+    pub prediction_distance: f64,
     /// Write every N-th step to the CSV time series.
     #[serde(default = "default_log_every")]
     pub log_every: usize,
@@ -237,6 +245,14 @@ pub struct Engine {
     pub payload_offset: [f64; 3],
 }
 
+impl Engine {
+    /// The event-location floor, s, if event location is on
+    /// (`min_dt` given and not 0).
+    pub fn event_location(&self) -> Option<f64> {
+        self.min_dt.filter(|&m| m != 0.0)
+    }
+}
+
 fn default_engine_cycles() -> usize {
     20
 }
@@ -248,6 +264,9 @@ fn default_iterations() -> usize {
 }
 fn default_contact_frequency() -> f64 {
     3000.0
+}
+fn default_prediction_distance() -> f64 {
+    1e-4
 }
 fn default_log_every() -> usize {
     10

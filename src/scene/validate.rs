@@ -310,16 +310,36 @@ impl Scene {
     fn validate_engine(&self, c: &Checker, e: &Engine) -> Result<(), SceneError> {
         let period = 1.0 / self.drive.frequency;
         c.positive("engine.dt", e.dt, "s")?;
+        // Event location steps onto the drive's turning points and cuts
+        // steps at every stick/slip switch, so its base step need only
+        // sample the smooth stretches between them (the tripod at 140 Hz
+        // and dt 1e-4 s: 71 steps per period).
+        let (per_period, why) = match e.event_location() {
+            Some(_) => (50.0, "≥ 50 steps per period with engine.min_dt"),
+            None => (200.0, "the waveform needs ≥ 200 steps per period"),
+        };
         c.check(
             "engine.dt",
             e.dt,
-            e.dt <= period / 200.0,
+            e.dt <= period / per_period,
             &format!(
-                "at most T/200 = {:e} s for drive.frequency = {} Hz (the waveform needs ≥ 200 steps per period)",
-                period / 200.0,
+                "at most T/{per_period} = {:e} s for drive.frequency = {} Hz ({why})",
+                period / per_period,
                 self.drive.frequency
             ),
         )?;
+        if let Some(min_dt) = e.min_dt {
+            c.check(
+                "engine.min_dt",
+                min_dt,
+                min_dt == 0.0 || (min_dt < e.dt && min_dt >= 1e-3 * e.dt),
+                &format!(
+                    "0 (fixed steps) or a step in [engine.dt/1000, engine.dt) = [{:e}, {:e}) s",
+                    1e-3 * e.dt,
+                    e.dt
+                ),
+            )?;
+        }
         c.count("engine.cycles", e.cycles, 2)?;
         c.check(
             "engine.settle_time",
@@ -330,6 +350,12 @@ impl Scene {
         c.count("engine.solver_iterations", e.solver_iterations, 1)?;
         c.positive("engine.contact_frequency", e.contact_frequency, "Hz")?;
         c.positive("engine.contact_damping", e.contact_damping, "")?;
+        c.check(
+            "engine.prediction_distance",
+            e.prediction_distance,
+            e.prediction_distance > 0.0 && e.prediction_distance <= 0.02,
+            "a gap in (0, 0.02] m (Rapier's own default is 0.02 m)",
+        )?;
         c.count("engine.log_every", e.log_every, 1)?;
         c.check(
             "engine.payload_mass",

@@ -1,0 +1,192 @@
+//! Event-located step control of the 3-D engine (`engine.min_dt`): base
+//! steps ten times longer than the fixed-step settings, every stick/slip
+//! switch located by rollback and bisection, the drive's turning points
+//! stepped onto.
+
+mod common;
+
+use common::{close, scene, scene_path, steady};
+use piezostep::job::engine::{run_3d, EngineReport};
+use piezostep::rom::GRAVITY;
+
+const TRIPOD_EVENTS: [&str; 2] = ["engine.dt=1e-4", "engine.min_dt=1e-6"];
+const STAGE_EVENTS: [&str; 2] = ["engine.dt=1e-5", "engine.min_dt=2e-7"];
+
+fn run(name: &str, sets: &[&str]) -> EngineReport {
+    run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("engine runs")
+}
+
+/// Times within the cycle (s, in [0, T)) at which the ROM's steady cycle
+/// changes a contact's state.
+fn rom_switch_phases(name: &str) -> Vec<f64> {
+    let (_, s, _) = steady(name, &[]);
+    s.trajectory
+        .segments
+        .windows(2)
+        .filter(|w| w[1].t0 >= s.cycle_start && w[1].t0 < s.cycle_start + s.period)
+        .filter(|w| w[0].states != w[1].states)
+        .map(|w| (w[1].t0 - s.cycle_start).rem_euclid(s.period))
+        .collect()
+}
+
+/// Times within the cycle of the engine's switches in its last cycle.
+fn engine_switch_phases(r: &EngineReport, period: f64) -> Vec<f64> {
+    let last = r.setup.duration - period;
+    r.run
+        .switches
+        .iter()
+        .filter(|s| s.t >= last - 1e-12)
+        .map(|s| (s.t - last).rem_euclid(period))
+        .collect()
+}
+
+/// Each ROM switch has an engine switch within `tol` (on the circle of
+/// one period); returns the worst distance.
+fn worst_switch_distance(rom: &[f64], engine: &[f64], period: f64) -> f64 {
+    assert!(
+        !rom.is_empty() && !engine.is_empty(),
+        "no switches to compare"
+    );
+    rom.iter()
+        .map(|&r| {
+            engine
+                .iter()
+                .map(|&e| {
+                    let d = (e - r).rem_euclid(period);
+                    d.min(period - d)
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn tripod_at_a_hundred_steps_per_period_matches_the_rom() {
+    // Issue target: v̄ within 0.3 % of the ROM at a base step of 1e-4 s (the
+    // fixed-step setting needs 1e-5 s for 0.14 %). p2p velocity is read on
+    // the base-step grid, and a velocity extreme (a switch) can fall up to
+    // dt/2 from a sample, under-reading each extreme by ≤ μ_k g dt/2: the
+    // bound is μ_k g dt over the p2p.
+    let r = run("tripod.toml", &TRIPOD_EVENTS);
+    let rom = r.summary.rom.as_ref().expect("ROM steady state");
+    let err = |k: &str| r.summary.relative_error[k];
+    assert!(
+        err("mean_velocity").abs() <= 3e-3,
+        "v̄ off by {:e}",
+        err("mean_velocity")
+    );
+    let sc = scene("tripod.toml", &TRIPOD_EVENTS);
+    let sampling = sc.friction.mu_k * GRAVITY * 1e-4 / rom.p2p_velocity;
+    assert!(
+        err("p2p_velocity").abs() <= sampling,
+        "p2p off by {:e} > {sampling:e}",
+        err("p2p_velocity")
+    );
+    // Switches were located: steps were rejected and refined, none slipped
+    // past the snapshot guard, and the whole run took far fewer steps than
+    // the fixed 1e-5 s grid (20 000).
+    let n = r.summary.step_counts;
+    assert!(n.rejected > 0 && n.refined > 0 && n.unlocated == 0, "{n:?}");
+    assert!(n.taken + n.rejected < 20_000 / 5, "{n:?}");
+}
+
+#[test]
+fn located_switches_fall_where_the_rom_switches() {
+    // A fixed step can put a switch anywhere in its step; located switches
+    // must lie within a tenth of the base step of the exact (event-driven)
+    // ROM's, on the tripod (dt 1e-4 s: within 1e-5 s; measured 1.5e-7 s)
+    // and on the stage (dt 1e-5 s: within 1e-6 s; measured 4.9e-7 s, the
+    // stage's 3-D v̄ being 1.3 % off the ROM at any step).
+    for (name, sets, period) in [
+        ("tripod.toml", TRIPOD_EVENTS, 0.01),
+        ("stage.toml", STAGE_EVENTS, 0.002),
+    ] {
+        let r = run(name, &sets);
+        let dt = r.setup.solver.dt;
+        let worst = worst_switch_distance(
+            &rom_switch_phases(name),
+            &engine_switch_phases(&r, period),
+            period,
+        );
+        assert!(
+            worst <= 0.1 * dt,
+            "{name}: a switch is {worst:e} s from the ROM's"
+        );
+    }
+}
+
+#[test]
+fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
+    // The shipped stage runs fixed steps of 1e-6 s; event-located steps of
+    // 1e-5 s must give its v̄ within 0.3 % (measured 0.07 %). Dual-mode p2p
+    // velocity is a cancellation residual (3 % of v̄) read on each run's own
+    // grid: within the sampling bound μ_k g dt of either (see the tripod
+    // test), taken relative to v̄.
+    let fixed = run("stage.toml", &[]);
+    let located = run("stage.toml", &STAGE_EVENTS);
+    let (f, l) = (&fixed.summary.core, &located.summary.core);
+    assert!(
+        close(l.mean_velocity, f.mean_velocity, 3e-3),
+        "v̄ {} against {}",
+        l.mean_velocity,
+        f.mean_velocity
+    );
+    let sc = scene("stage.toml", &STAGE_EVENTS);
+    let sampling = sc.friction.mu_k * GRAVITY * 1e-5;
+    assert!(
+        (l.p2p_velocity - f.p2p_velocity).abs() <= sampling,
+        "p2p {} against {}",
+        l.p2p_velocity,
+        f.p2p_velocity
+    );
+    let n = located.summary.step_counts;
+    assert!(n.rejected > 0 && n.refined > 0 && n.unlocated == 0, "{n:?}");
+}
+
+#[test]
+fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
+    // In single mode (φ = 0) one stack's contact grazes: a fixed step of
+    // 1e-6 s catches it a step late (v̄ 0.82 % under the event-driven ROM,
+    // measured). Located, at ten times the step, the switch falls within
+    // 1.5 min_dt of where it happens: v̄ within 0.3 % of the ROM (measured
+    // 0.03 %).
+    let mut sets = STAGE_EVENTS.to_vec();
+    sets.push("drive.phase=0");
+    let r = run("stage.toml", &sets);
+    let err = r.summary.relative_error["mean_velocity"];
+    assert!(err.abs() <= 3e-3, "v̄ off the ROM by {err:e}");
+}
+
+#[test]
+fn rollback_is_deterministic() {
+    // Restored snapshots must leave no trace: two runs are bit-identical.
+    let sets = ["engine.dt=1e-4", "engine.min_dt=1e-6", "engine.cycles=4"];
+    let a = run("tripod.toml", &sets);
+    let b = run("tripod.toml", &sets);
+    assert_eq!(a.run.records, b.run.records);
+    assert_eq!(a.run.switches, b.run.switches);
+    assert_eq!(a.summary.step_counts, b.summary.step_counts);
+}
+
+#[test]
+fn min_dt_is_validated() {
+    for (value, dt) in [
+        ("-1e-6", "1e-4"),
+        ("1e-4", "1e-4"),
+        ("1e-9", "1e-4"),
+        ("nan", "1e-4"),
+    ] {
+        let path = scene_path("tripod.toml");
+        let sets = vec![format!("engine.dt={dt}"), format!("engine.min_dt={value}")];
+        let e = piezostep::scene::load_scene(&path, &sets).expect_err(value);
+        let msg = e.to_string();
+        assert!(
+            msg.contains("engine.min_dt") && msg.contains("tripod.toml"),
+            "{msg}"
+        );
+    }
+    // Without event location (0 turns it off) the base step stays at most T/200.
+    let sets = vec!["engine.dt=1e-4".to_string(), "engine.min_dt=0".into()];
+    let e = piezostep::scene::load_scene(&scene_path("tripod.toml"), &sets).unwrap_err();
+    assert!(e.to_string().contains("engine.dt"), "{e}");
+}
