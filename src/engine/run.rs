@@ -305,14 +305,7 @@ impl<'a> Stepper<'a> {
                 // tilt is ramped in, so a tilted device is held from the start.
                 tips.iter_mut().for_each(|t| t.friction = 0.0);
             }
-            self.hooks.set(&tips);
-            let params = &self.params;
-            self.sim
-                .step(&mut self.world, params, settle_gravity(k + 1), &self.hooks);
-            let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
-            self.last = self
-                .tracker
-                .update(&self.world, &self.sim.narrow, &w, params);
+            self.last = self.solve(&tips, settle_gravity(k + 1));
         }
         self.tracker.stick_touching(&self.last);
         self.drives
@@ -447,16 +440,21 @@ impl<'a> Stepper<'a> {
             &speeds,
             &self.drives,
         );
-        self.hooks.set(&tips);
-        self.sim
-            .step(&mut self.world, &self.params, self.gravity, &self.hooks);
-        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
-        let mut samples = self
-            .tracker
-            .update(&self.world, &self.sim.narrow, &w, &self.params);
+        let mut samples = self.solve(&tips, self.gravity);
         self.drives
             .measure(setup, &self.world, &mut self.tracker, &mut samples, h);
         self.last = samples;
+    }
+
+    /// One Rapier step of `params.dt` with the tips imposing `tips` under
+    /// `gravity`; the contacts measured after it (tracker advanced).
+    fn solve(&mut self, tips: &[TipContact], gravity: Vector) -> Vec<ContactSample> {
+        self.hooks.set(tips);
+        self.sim
+            .step(&mut self.world, &self.params, gravity, &self.hooks);
+        let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
+        self.tracker
+            .update(&self.world, &self.sim.narrow, &w, &self.params)
     }
 
     /// Record the contacts whose state differs from `before` after the
