@@ -1,11 +1,14 @@
 //! 3-D engine steps per second on both shipped scenes, with the event-driven
-//! reduced-order model of the same cycles as the in-process baseline.
+//! reduced-order model of the same cycles as the in-process baseline; the
+//! engine's own Poincaré maps against the ROM's.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use piezostep::engine::run_engine;
 use piezostep::engine::EngineSetup;
 use piezostep::job::engine::{engine_setup, run_3d};
-use piezostep::job::scene_device;
+use piezostep::analysis::shifted_maps;
+use piezostep::engine::poincare::{engine_maps, MapRequest};
+use piezostep::job::{run_rom, scene_device};
 use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -41,11 +44,11 @@ fn scene_path(name: &str) -> PathBuf {
 fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
     let (fixed, located) = match name {
         "tripod.toml" => (
-            vec!["engine.dt=1e-5"],
+            vec!["engine.dt=1e-5", "engine.min_dt=0"],
             vec!["engine.dt=1e-4", "engine.min_dt=1e-6"],
         ),
         _ => (
-            vec!["engine.dt=1e-6"],
+            vec!["engine.dt=1e-6", "engine.min_dt=0"],
             vec!["engine.dt=1e-5", "engine.min_dt=2e-7"],
         ),
     };
@@ -93,7 +96,8 @@ fn speed(c: &mut Criterion) {
 /// v̄ and p2p velocity of a full run of the scene against its ROM.
 fn print_accuracy(name: &str, label: &str, overrides: &[&str]) {
     let path = scene_path(name);
-    let sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let mut sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    sets.push("engine.poincare=false".into());
     let scene = load_scene(&path, &sets).unwrap();
     let report = run_3d(&scene, &path, |_| {}).unwrap();
     let err = |k: &str| {
@@ -140,17 +144,17 @@ fn engine(c: &mut Criterion) {
 }
 
 /// The cost of co-simulating voltage-driven tips: one cycle of each device
-/// with kinematic tips and with voltage-driven ones (same dt, same model),
-/// in the same process.
+/// with kinematic tips and with voltage-driven ones (same fixed dt — the
+/// voltage scenes' —, same model), in the same process.
 fn tips(c: &mut Criterion) {
-    for (device, kinematic, voltage) in [
-        ("tripod", "tripod.toml", "tripod_voltage.toml"),
-        ("stage", "stage.toml", "stage_voltage.toml"),
+    for (device, kinematic, voltage, fixed) in [
+        ("tripod", "tripod.toml", "tripod_voltage.toml", ["engine.dt=1e-5", "engine.min_dt=0"]),
+        ("stage", "stage.toml", "stage_voltage.toml", ["engine.dt=1e-6", "engine.min_dt=0"]),
     ] {
         let mut group = c.benchmark_group(format!("tips/{device}"));
         group.sample_size(10);
         for (label, name) in [("kinematic", kinematic), ("voltage", voltage)] {
-            let (_, _, setup) = one_cycle(name);
+            let (_, _, setup) = one_cycle_with(name, &fixed);
             group.bench_function(label, |b| {
                 b.iter(|| black_box(run_engine(&setup, 1000, |_| {}).unwrap().records.len()))
             });
@@ -159,5 +163,42 @@ fn tips(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, speed, engine, tips);
+/// The engine's own Poincaré maps of each shipped scene (its 41 samples ×
+/// 10 offsets and the fixed points, one simulated period each) against the
+/// ROM's maps of the same scene over the same region, in the same process.
+fn poincare(c: &mut Criterion) {
+    for name in ["tripod.toml", "stage.toml"] {
+        let path = scene_path(name);
+        let scene = load_scene(&path, &[]).unwrap();
+        let setup = engine_setup(&scene, &path).unwrap();
+        let (device, _) = scene_device(&scene, &path).unwrap();
+        let rom = run_rom(&scene, &path, |_| {}).unwrap();
+        let a = &scene.analysis;
+        let period = 1.0 / scene.drive.frequency;
+        let request = MapRequest {
+            offsets: (0..a.poincare_shifts)
+                .map(|k| period * k as f64 / a.poincare_shifts as f64)
+                .collect(),
+            region: rom.region,
+            points: a.poincare_points,
+        };
+        let mut group = c.benchmark_group(format!("poincare/{}", name.trim_end_matches(".toml")));
+        group.sample_size(10);
+        group.bench_function("engine_3d", |b| {
+            b.iter(|| black_box(engine_maps(&setup, &request, || {}).unwrap().len()))
+        });
+        group.bench_function("rom", |b| {
+            b.iter(|| {
+                black_box(
+                    shifted_maps(&device, None, a.poincare_shifts, rom.region, a.poincare_points, || {})
+                        .unwrap()
+                        .len(),
+                )
+            })
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, speed, engine, tips, poincare);
 criterion_main!(benches);

@@ -38,32 +38,44 @@ fn run_writes_the_summary_with_rom_and_relative_errors() {
     ] {
         assert!(dir.path().join(file).exists(), "{file}");
     }
-    // The body CSV's velocity reproduces the summary's mean over the last cycle
-    // (log_every = 10 samples of dt = 1e-5: T = 0.01 s is 100 rows).
+    // The body CSV's velocity reproduces the summary's mean over the last
+    // cycle (T = 0.01 s back from its last row).
     let mut rdr = csv::Reader::from_path(dir.path().join("engine_body.csv")).unwrap();
     let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
-    let y = |r: &csv::StringRecord| r[2].parse::<f64>().unwrap();
+    let (t, y) = (
+        |r: &csv::StringRecord| r[0].parse::<f64>().unwrap(),
+        |r: &csv::StringRecord| r[2].parse::<f64>().unwrap(),
+    );
     let n = rows.len();
-    let mean = (y(&rows[n - 1]) - y(&rows[n - 101])) / 0.01;
+    let start = rows
+        .iter()
+        .position(|r| (t(r) - (t(&rows[n - 1]) - 0.01)).abs() < 1e-9)
+        .expect("a row one period before the last");
+    let mean = (y(&rows[n - 1]) - y(&rows[start])) / 0.01;
     assert!((mean - a).abs() < 1e-9 * a.abs().max(1e-3), "{mean} vs {a}");
 }
 
 #[test]
 fn run_rejects_a_time_step_too_large_for_the_waveform() {
     let scene = scene_path("stage.toml");
-    let o = piezostep(&[
-        "run",
-        scene.to_str().unwrap(),
-        "--set",
-        "engine.dt=1e-4",
-        "--quiet",
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        e.contains("engine.dt") && e.contains("T/200") && e.contains("stage.toml"),
-        "{e}"
-    );
+    // T = 2 ms: with event location (the shipped stage) at most T/50, with
+    // fixed steps T/200.
+    for (sets, limit) in [
+        (vec!["engine.dt=1e-4"], "T/50"),
+        (vec!["engine.dt=2e-5", "engine.min_dt=0"], "T/200"),
+    ] {
+        let mut args = vec!["run", scene.to_str().unwrap(), "--quiet"];
+        for s in &sets {
+            args.extend(["--set", s]);
+        }
+        let o = piezostep(&args);
+        assert_eq!(o.status.code(), Some(2));
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains("engine.dt") && e.contains(limit) && e.contains("stage.toml"),
+            "{e}"
+        );
+    }
 }
 
 #[test]

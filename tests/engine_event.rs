@@ -9,8 +9,17 @@ use common::{close, scene, scene_path, steady};
 use piezostep::job::engine::{run_3d, EngineReport};
 use piezostep::rom::GRAVITY;
 
-const TRIPOD_EVENTS: [&str; 2] = ["engine.dt=1e-4", "engine.min_dt=1e-6"];
-const STAGE_EVENTS: [&str; 2] = ["engine.dt=1e-5", "engine.min_dt=2e-7"];
+// The shipped settings, spelled out (the engine's maps are not needed here).
+const TRIPOD_EVENTS: [&str; 3] = [
+    "engine.dt=1e-4",
+    "engine.min_dt=1e-6",
+    "engine.poincare=false",
+];
+const STAGE_EVENTS: [&str; 3] = [
+    "engine.dt=1e-5",
+    "engine.min_dt=2e-7",
+    "engine.poincare=false",
+];
 
 fn run(name: &str, sets: &[&str]) -> EngineReport {
     run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("engine runs")
@@ -117,12 +126,16 @@ fn located_switches_fall_where_the_rom_switches() {
 
 #[test]
 fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
-    // The shipped stage runs fixed steps of 1e-6 s; event-located steps of
-    // 1e-5 s must give its v̄ within 0.3 % (measured 0.07 %). Dual-mode p2p
+    // Fixed steps of 1e-6 s (the stage's setting before event location);
+    // event-located steps of 1e-5 s must give its v̄ within 0.3 % (measured
+    // 0.07 %). Dual-mode p2p
     // velocity is a cancellation residual (3 % of v̄) read on each run's own
     // grid: within the sampling bound μ_k g dt of either (see the tripod
     // test), taken relative to v̄.
-    let fixed = run("stage.toml", &[]);
+    let fixed = run(
+        "stage.toml",
+        &["engine.dt=1e-6", "engine.min_dt=0", "engine.poincare=false"],
+    );
     let located = run("stage.toml", &STAGE_EVENTS);
     let (f, l) = (&fixed.summary.core, &located.summary.core);
     assert!(
@@ -160,7 +173,12 @@ fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
 #[test]
 fn rollback_is_deterministic() {
     // Restored snapshots must leave no trace: two runs are bit-identical.
-    let sets = ["engine.dt=1e-4", "engine.min_dt=1e-6", "engine.cycles=4"];
+    let sets = [
+        "engine.dt=1e-4",
+        "engine.min_dt=1e-6",
+        "engine.cycles=4",
+        "engine.poincare=false",
+    ];
     let a = run("tripod.toml", &sets);
     let b = run("tripod.toml", &sets);
     assert_eq!(a.run.records, b.run.records);

@@ -181,8 +181,18 @@ fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
     // friction is μ_k ΣN, opposite to the sliding: the body's deceleration
     // along y is μ_k g and the per-contact friction read back equals M a.
     // Rapier's own friction solve, capped in magnitude but not direction,
-    // gave 0.878 μ_k here (the hook's K_t ŝ target fixes it). 0.5 %.
-    let sc = scene("tripod.toml", &["engine.cycles=3", "engine.log_every=1"]);
+    // gave 0.878 μ_k here (the hook's K_t ŝ target fixes it). 0.5 %. Fixed
+    // steps of 1e-5 s: each record's velocity change is then one solve of
+    // the friction read back (event location would split it).
+    let sc = scene(
+        "tripod.toml",
+        &[
+            "engine.cycles=3",
+            "engine.log_every=1",
+            "engine.dt=1e-5",
+            "engine.min_dt=0",
+        ],
+    );
     let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
     let run = run_engine(&setup, 1, |_| {}).unwrap();
     let mass = 0.0276;

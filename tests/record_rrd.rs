@@ -77,7 +77,7 @@ fn output(mut c: std::process::Command) -> std::process::Output {
 fn engine_recording_has_the_model_contacts_and_csv_values() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("tripod");
-    let o = output(tripod_run(&out, 4, &["--log-every", "25"]));
+    let o = output(tripod_run(&out, 4, &["--log-every", "2"]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rrd = out.join("tripod.rrd");
     assert!(rrd.is_file(), "run writes DIR/<scene>.rrd by default");
@@ -148,7 +148,11 @@ fn engine_recording_has_the_model_contacts_and_csv_values() {
             ));
         }
     }
-    for e in ["/poincare/rom/offset_0", "/poincare/3d"] {
+    for e in [
+        "/poincare/rom/offset_0",
+        "/poincare/3d/offset_0",
+        "/poincare/3d_iterates",
+    ] {
         entities.insert(e.into(), components(&["Points2D:positions"]));
     }
     entities.insert("/summary".into(), components(&["TextDocument:text"]));
@@ -159,11 +163,11 @@ fn engine_recording_has_the_model_contacts_and_csv_values() {
         "entity": "/world/links/body", "csv": body.display().to_string(),
         "column": "y", "axis": 1, "tolerance": 1e-7,
     }]);
-    // 4 cycles × 1000 steps (100 Hz, dt 1e-5 s) / 25, plus the row at t = 0.
+    // 4 cycles × 100 base steps (100 Hz, dt 1e-4 s) / 2, plus the row at t = 0.
     check(
         &json!({
             "rrd": rrd, "entities": entities, "series": checks,
-            "transforms": transforms, "min_rows": 161,
+            "transforms": transforms, "min_rows": 201,
         }),
         dir.path(),
     );

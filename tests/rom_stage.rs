@@ -61,6 +61,8 @@ fn zero_phase_is_a_single_stepper_with_both_actuators_friction() {
         let a_sets = [
             "drive.skew=0.52",
             "drive.amplitude=3e-6",
+            // The tripod's 3-D base step (unused here) must suit 500 Hz.
+            "engine.dt=2e-5",
             "drive.direction=-1",
             &f,
             &mu_k,

@@ -63,6 +63,26 @@ pub fn poincare_map(
     region: (f64, f64),
     points: usize,
 ) -> Result<PoincareMap, PoincareError> {
+    sample_map(
+        |x| image(device, reference, tau, x),
+        tau,
+        region,
+        points,
+        1e-14,
+    )
+}
+
+/// Sample any period map `image` (the ROM's or the 3-D engine's) at offset
+/// `tau` on `points` velocities spread evenly over `region`; locate its
+/// fixed point (to `tolerance` of the bracketing samples' spacing) and its
+/// contraction factor.
+pub fn sample_map(
+    image: impl Fn(f64) -> Result<f64, IntegrationError> + Sync,
+    tau: f64,
+    region: (f64, f64),
+    points: usize,
+    tolerance: f64,
+) -> Result<PoincareMap, PoincareError> {
     let (lo, hi) = region;
     let xs: Vec<f64> = (0..points)
         .map(|k| lo + (hi - lo) * k as f64 / (points - 1) as f64)
@@ -70,9 +90,9 @@ pub fn poincare_map(
     // The samples are independent periods: in parallel (same results).
     let samples: Vec<(f64, f64)> = xs
         .par_iter()
-        .map(|&x| Ok((x, image(device, reference, tau, x)?)))
+        .map(|&x| Ok((x, image(x)?)))
         .collect::<Result<_, IntegrationError>>()?;
-    let fixed_point = fixed_point(device, reference, tau, &samples)?;
+    let fixed_point = fixed_point(&image, tau, &samples, tolerance)?;
     let min_distance = 1e-9 * (hi - lo);
     let contraction = samples
         .iter()
@@ -88,12 +108,12 @@ pub fn poincare_map(
 }
 
 /// Root of `P[X] − X`, bracketed on the samples and refined by the Illinois
-/// method to 1e-14 of the bracket.
+/// method to `tolerance` of the bracket.
 fn fixed_point(
-    device: &Device,
-    reference: Option<&Trajectory>,
+    image: &impl Fn(f64) -> Result<f64, IntegrationError>,
     tau: f64,
     samples: &[(f64, f64)],
+    tolerance: f64,
 ) -> Result<f64, PoincareError> {
     let g = |&(x, p): &(f64, f64)| p - x;
     let bracket = samples
@@ -107,9 +127,9 @@ fn fixed_point(
         });
     };
     let (a, b) = (w[0].0, w[1].0);
-    let tol = 1e-14 * (b - a).abs().max(a.abs().max(b.abs()) * 1e-2);
+    let tol = tolerance * (b - a).abs().max(a.abs().max(b.abs()) * 1e-2);
     let mut failure = None;
-    let g_of = |x: f64| match image(device, reference, tau, x) {
+    let g_of = |x: f64| match image(x) {
         Ok(p) => p - x,
         Err(e) => {
             failure.get_or_insert(e);

@@ -103,7 +103,8 @@ fn print_human(s: &Summary, dir: &std::path::Path) {
     println!("  fixed point X*       {}", mm_s(s.core.fixed_point));
     println!(
         "  contraction γ, γ*    {:.4}, {:.4}",
-        s.core.contraction, s.core.contraction_worst
+        s.core.contraction.unwrap_or(f64::NAN),
+        s.core.contraction_worst.unwrap_or(f64::NAN)
     );
     let k = |c: Option<usize>| c.map_or("—".into(), |c| c.to_string());
     println!(

@@ -2,11 +2,15 @@
 //! reduced-order comparison.
 
 use super::{mm_s, output_dir, run_3d_with_progress, Failure, RecordArgs, SceneArgs};
+use crate::analysis::PoincareMap;
 use crate::job::engine::EngineSummary;
 use crate::record::rerun_log::{self, layout};
+use crate::record::write_poincare;
 use crate::record::CoreSummary;
 use crate::record::{write_engine_body, write_engine_contacts};
 use crate::scene::load_scene;
+use crate::study::plot::{write_line_figure, Line, ENGINE_COLOUR, ROM_COLOUR};
+use plotters::style::RGBColor;
 
 pub(super) fn run(
     args: &SceneArgs,
@@ -33,6 +37,7 @@ pub(super) fn run(
         report.rom_velocity.as_deref(),
     )?;
     write_engine_contacts(&dir.join("engine_contacts.csv"), &report.run)?;
+    write_maps(&dir, &report)?;
     let json = serde_json::to_string_pretty(&report.summary).expect("summary serializes");
     std::fs::write(dir.join("engine_summary.json"), &json)?;
     if let Some(rec) = rec {
@@ -91,6 +96,23 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
         c.stick_fraction,
         rom(&|r| format!("{:.4}", r.stick_fraction))
     );
+    println!(
+        "  fixed point X*    {:<18} {:<18} {}",
+        mm_s(c.fixed_point),
+        rom(&|r| mm_s(r.fixed_point)),
+        rel("fixed_point")
+    );
+    let gamma = |g: Option<f64>| g.map_or("—".to_string(), |g| format!("{g:.4}"));
+    println!(
+        "  contraction γ, γ* {:<18} {:<18} {}, {}",
+        format!("{}, {}", gamma(c.contraction), gamma(c.contraction_worst)),
+        rom(&|r| format!("{}, {}", gamma(r.contraction), gamma(r.contraction_worst))),
+        rel("contraction"),
+        rel("contraction_worst")
+    );
+    if let Some(e) = &s.poincare_error {
+        println!("  (no 3-D Poincaré map: {e})");
+    }
     if let Some(e) = &s.rom_error {
         println!("  (no ROM comparison: {e})");
     }
@@ -136,4 +158,62 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
         );
     }
     println!("  results in {}", dir.display());
+}
+
+/// The engine's Poincaré maps beside the ROM's: `poincare_3d.csv`,
+/// `poincare_rom.csv` (offset τ, X, P\[X\]) and the figure `poincare.png` /
+/// `.svg` (the maps at τ = 0 over the diagonal; γ at every offset).
+fn write_maps(
+    dir: &std::path::Path,
+    report: &crate::job::engine::EngineReport,
+) -> Result<(), Failure> {
+    if report.maps.is_empty() {
+        return Ok(());
+    }
+    write_poincare(&dir.join("poincare_3d.csv"), &report.maps)?;
+    let rom = report.rom.as_ref().map_or(&[][..], |r| r.maps.as_slice());
+    if !rom.is_empty() {
+        write_poincare(&dir.join("poincare_rom.csv"), rom)?;
+    }
+    let mm = |p: &[(f64, f64)]| p.iter().map(|(x, y)| (x * 1e3, y * 1e3)).collect();
+    let gammas = |maps: &[PoincareMap]| {
+        maps.iter()
+            .map(|m| (m.offset * 1e3, m.contraction))
+            .collect()
+    };
+    let families = [
+        ("ROM", ROM_COLOUR, rom),
+        ("3-D", ENGINE_COLOUR, &report.maps[..]),
+    ];
+    let present = families.iter().filter(|f| !f.2.is_empty());
+    let (lo, hi) = report.maps[0]
+        .points
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.0), b.max(p.0))
+        });
+    let mut at_zero: Vec<Line> = present
+        .clone()
+        .map(|(name, colour, maps)| (name.to_string(), *colour, mm(&maps[0].points)))
+        .collect();
+    at_zero.push((
+        "X = P[X]".into(),
+        RGBColor(128, 128, 128),
+        mm(&[(lo, lo), (hi, hi)]),
+    ));
+    let by_offset: Vec<Line> = present
+        .map(|(name, colour, maps)| (name.to_string(), *colour, gammas(maps)))
+        .collect();
+    write_line_figure(
+        &dir.join("poincare"),
+        &format!(
+            "piezostep run — {}: Poincaré maps, 3-D engine and ROM",
+            report.summary.scene
+        ),
+        &[
+            ("X (mm/s)".into(), "P[X] at τ = 0 (mm/s)".into(), at_zero),
+            ("offset τ (ms)".into(), "contraction γ".into(), by_offset),
+        ],
+    )?;
+    Ok(())
 }

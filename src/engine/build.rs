@@ -53,6 +53,7 @@ pub struct DrivenCollider {
 }
 
 /// The built world.
+#[derive(Clone)]
 pub struct World {
     /// Rigid bodies.
     pub bodies: RigidBodySet,

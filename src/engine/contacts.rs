@@ -103,6 +103,14 @@ impl ContactTracker {
         self.stick[i] = stick;
     }
 
+    /// Contact `i`'s sliding velocity was changed to `sliding` from outside
+    /// the step (a Poincaré map sets the body's velocity): its state follows
+    /// the new sliding speed, and its reversal test starts from it.
+    pub fn kick(&mut self, i: usize, sliding: Vector) {
+        self.stick[i] = sliding.length() <= self.v_tol();
+        self.last_sliding[i] = sliding;
+    }
+
     /// Measure every driven contact after a step and advance its state.
     pub fn update(
         &mut self,

@@ -70,6 +70,15 @@ pub struct TipHooks {
     tips: Mutex<Vec<TipContact>>,
 }
 
+impl Clone for TipHooks {
+    fn clone(&self) -> Self {
+        TipHooks {
+            index: self.index.clone(),
+            tips: Mutex::new(self.tips.lock().expect("hook state lock").clone()),
+        }
+    }
+}
+
 impl TipHooks {
     /// Hooks for the driven colliders `colliders` (in order).
     pub fn new(colliders: &[ColliderHandle]) -> Self {

@@ -10,7 +10,8 @@
 //!   put each driven tip's velocity into the solver contacts
 //!   (`tangent_velocity`) and choose μ_s or μ_k per contact;
 //! - [`contacts`]: the per-contact stick/slip state machine and records;
-//! - [`run`]: the integration settings, the step loop and the time series.
+//! - [`run`]: the integration settings, the step loop and the time series;
+//! - [`poincare`]: the engine's own Poincaré maps (MODEL §5).
 //!
 //! The engine reads no TOML: [`EngineSetup`] is filled by [`crate::job`].
 
@@ -18,6 +19,7 @@ pub mod actuation;
 pub mod build;
 pub mod contacts;
 pub mod hooks;
+pub mod poincare;
 pub mod run;
 
 use crate::model::DeviceDescription;

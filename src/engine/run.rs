@@ -209,8 +209,10 @@ pub fn run_engine(
     })
 }
 
-/// The world being driven and everything a step changes.
-struct Stepper<'a> {
+/// The world being driven and everything a step changes. A clone is an
+/// independent copy of the whole state (the Poincaré maps fork it).
+#[derive(Clone)]
+pub(super) struct Stepper<'a> {
     setup: &'a EngineSetup,
     world: World,
     sim: Simulation,
@@ -243,7 +245,7 @@ struct Snapshot {
 }
 
 impl<'a> Stepper<'a> {
-    fn new(setup: &'a EngineSetup) -> Result<Self, EngineError> {
+    pub(super) fn new(setup: &'a EngineSetup) -> Result<Self, EngineError> {
         let mut world = build_world(setup)?;
         apply_preload(setup, &mut world);
         let params = integration_parameters(setup);
@@ -270,7 +272,7 @@ impl<'a> Stepper<'a> {
 
     /// Let the device settle on its contacts (fixed steps of `engine.dt`),
     /// then start the tips from the settled state.
-    fn settle(&mut self) {
+    pub(super) fn settle(&mut self) {
         let setup = self.setup;
         let g = self.gravity.length();
         let settle_steps = (setup.settle_time / setup.solver.dt).round() as usize;
@@ -327,7 +329,7 @@ impl<'a> Stepper<'a> {
     /// The snapshot is skipped when no switch can happen in the step (see
     /// [`Stepper::switch_possible`]): cloning the world costs about as much
     /// as a step.
-    fn advance(&mut self, t0: f64, t1: f64) {
+    pub(super) fn advance(&mut self, t0: f64, t1: f64) {
         let Some(floor) = self.setup.solver.min_dt else {
             let before = self.tracker.states().to_vec();
             self.step(t1, t1 - t0);
@@ -381,6 +383,55 @@ impl<'a> Stepper<'a> {
                 h = t1 - t;
             }
         }
+    }
+
+    /// Drive from `t0` to `t1` on the base grid (multiples of `engine.dt`),
+    /// with a shorter first or last step where `t0` or `t1` falls between
+    /// grid points.
+    pub(super) fn drive_between(&mut self, t0: f64, t1: f64) {
+        let dt = self.setup.solver.dt;
+        let mut t = t0;
+        while t1 - t > 1e-9 * dt {
+            let next = ((t / dt + 1e-9).floor() + 1.0) * dt;
+            let end = if next > t1 - 1e-9 * dt { t1 } else { next };
+            self.advance(t, end);
+            t = end;
+        }
+    }
+
+    /// The moving body's velocity along the device's y axis, m/s.
+    pub(super) fn velocity_y(&self) -> f64 {
+        self.world.bodies[self.world.moving].linvel().y
+    }
+
+    /// Set the moving body's velocity along y to `v` m/s, every other
+    /// state as it is: the touching contacts' sliding velocities change
+    /// with it (each tip's body or the body it touches is the moving one),
+    /// and with them their stick/slip states.
+    pub(super) fn set_velocity_y(&mut self, v: f64) {
+        let moving = self.world.moving;
+        let body = &mut self.world.bodies[moving];
+        let mut linvel = body.linvel();
+        let dv = Vector::new(0.0, v - linvel.y, 0.0);
+        linvel.y = v;
+        body.set_linvel(linvel, true);
+        for (i, s) in self.last.iter_mut().enumerate() {
+            if !s.touching {
+                continue;
+            }
+            let n = Vector::from(s.normal);
+            let sign = if self.world.driven[i].body == moving {
+                1.0
+            } else {
+                -1.0
+            };
+            let sliding = Vector::from(s.sliding) + (dv - n * n.dot(dv)) * sign;
+            s.sliding = sliding.into();
+            self.tracker.kick(i, sliding);
+            s.stick = self.tracker.sticks(i);
+        }
+        // A switch is likely right after the kick: let the guard snapshot.
+        self.since_switch = 0;
     }
 
     /// Whether a contact may switch in a step of `h` s: right after a

@@ -4,12 +4,13 @@
 use super::voltage::{self, ScenePlan};
 use super::{drive_waveform, run_rom, JobError, RomReport};
 use crate::analysis::series::{ObservedSettling, Series};
-use crate::analysis::{settling_estimate, CycleMetrics};
+use crate::analysis::{settling_estimate, CycleMetrics, PoincareMap};
 use crate::engine::actuation::TipDynamics;
+use crate::engine::poincare::{engine_maps, MapRequest};
 use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
 use crate::model::load_urdf;
 use crate::piezo::{Coupling, LimitReport, SampledSignal};
-use crate::record::{CoreSummary, Summary};
+use crate::record::{CoreSummary, MapSummary, Summary};
 use crate::rom::tip::VoltageInput;
 use crate::rom::GRAVITY;
 use crate::scene::{DeviceKind, InputName, Scene, TipMode};
@@ -257,6 +258,17 @@ pub struct EngineSummary {
     /// The 3-D result.
     #[serde(flatten)]
     pub core: CoreSummary,
+    /// What the run from rest shows: the body velocity at the last period
+    /// start and the observed per-cycle decay (not the map's γ).
+    pub observed: ObservedDecay,
+    /// The engine's Poincaré maps (empty when `engine.poincare = false`).
+    pub poincare_maps: Vec<MapSummary>,
+    /// Their velocity region `[X_min, X_max]`, m/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub poincare_region: Option<[f64; 2]>,
+    /// Why the maps are missing, if they were asked for and failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub poincare_error: Option<String>,
     /// The reduced-order result for the same scene (absent if the ROM has
     /// no periodic steady state, e.g. a body sliding down a steep track).
     pub rom: Option<CoreSummary>,
@@ -297,6 +309,18 @@ pub struct EngineSummary {
     pub measured: Option<crate::instrument::Measured>,
 }
 
+/// The settling a 3-D run from rest shows, cycle by cycle: a different
+/// quantity from the map's γ (MODEL §5), kept under its own name.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ObservedDecay {
+    /// Body velocity along y at the start of the last period, m/s.
+    pub fixed_point: f64,
+    /// Median ratio of successive cycles' distances from the last one.
+    pub decay: f64,
+    /// Largest such ratio.
+    pub decay_worst: f64,
+}
+
 /// Where the ROM compared with a run differs from it by construction: the
 /// tripod's reduced model lumps the three legs into one, so it cannot
 /// follow per-leg `engine.tips` (the stage's model B takes them per stack).
@@ -327,6 +351,8 @@ pub struct EngineReport {
     pub metrics: CycleMetrics,
     /// Settling from rest.
     pub settling: ObservedSettling,
+    /// The engine's Poincaré maps (`maps[0]` at τ = 0; empty when not built).
+    pub maps: Vec<PoincareMap>,
     /// The summary.
     pub summary: EngineSummary,
     /// The last cycle seen through the scene's instrument chain.
@@ -334,15 +360,26 @@ pub struct EngineReport {
 }
 
 /// Run the 3-D engine on a scene and compare with its reduced-order model.
+/// With `engine.poincare` (the default) the engine's own Poincaré maps give
+/// the 3-D fixed point, γ, γ* and κ_est; `progress` gets the fraction done.
 pub fn run_3d(
     scene: &Scene,
     path: &Path,
-    progress: impl FnMut(f64),
+    mut progress: impl FnMut(f64),
 ) -> Result<EngineReport, JobError> {
     let (setup, tips) = engine_setup_with_tips(scene, path)?;
+    let e = scene.engine.as_ref().expect("engine section checked");
+    let a = &scene.analysis;
+    // Share of the work in the run: its cycles against one period per map
+    // sample, spread over the threads.
+    let map_periods = if e.poincare {
+        (a.poincare_points * a.poincare_shifts) as f64 / rayon::current_num_threads() as f64
+    } else {
+        0.0
+    };
+    let run_share = e.cycles as f64 / (e.cycles as f64 + map_periods);
     let started = std::time::Instant::now();
-    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
-    let run = run_engine(&setup, log_every, progress)?;
+    let run = run_engine(&setup, e.log_every, |f| progress(run_share * f))?;
     let wall_time = started.elapsed().as_secs_f64();
     let rom_report = run_rom(scene, path, |_| {});
     let rom = rom_report
@@ -355,19 +392,30 @@ pub fn run_3d(
     let (y, v) = along_y(&run);
     let series = series_of(&run, scene, &y, &v);
     let metrics = series.last_cycle();
-    let settling = series.settling(scene.analysis.settling_threshold);
+    let settling = series.settling(a.settling_threshold);
+    let maps = if e.poincare {
+        let last_cycle = &v[v.len() - 1 - series.steps_per_cycle()..];
+        let region = map_region(scene, rom_report.as_ref().ok(), &setup, last_cycle);
+        let mut done = 0;
+        let shifts = a.poincare_shifts;
+        engine_poincare(&setup, scene, region, || {
+            done += 1;
+            progress(run_share + (1.0 - run_share) * done as f64 / shifts as f64)
+        })
+    } else {
+        EngineMaps::default()
+    };
     let core = CoreSummary {
         mean_velocity: metrics.mean_velocity,
         p2p_velocity: metrics.p2p_velocity,
         p2p_position: metrics.p2p_position,
-        fixed_point: series.fixed_point(),
-        contraction: settling.rate,
-        contraction_worst: settling.worst_rate,
+        fixed_point: maps.fixed_point().unwrap_or(series.fixed_point()),
+        contraction: maps.contraction(),
+        contraction_worst: maps.contraction_worst(),
         settling_cycles: settling.cycles,
-        settling_cycles_estimate: settling_estimate(
-            settling.worst_rate,
-            scene.analysis.settling_threshold,
-        ),
+        settling_cycles_estimate: maps
+            .contraction_worst()
+            .and_then(|g| settling_estimate(g, a.settling_threshold)),
         stick_fraction: metrics.stick_fraction,
     };
     let rom_core = rom.as_ref().ok().map(|s| s.core.clone());
@@ -381,6 +429,14 @@ pub fn run_3d(
         contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
         effects: effects(&run, series.steps_per_cycle()),
         core,
+        observed: ObservedDecay {
+            fixed_point: series.fixed_point(),
+            decay: settling.rate,
+            decay_worst: settling.worst_rate,
+        },
+        poincare_region: maps.region.map(|(lo, hi)| [lo, hi]),
+        poincare_maps: maps.maps.iter().map(MapSummary::of).collect(),
+        poincare_error: maps.error.clone(),
         rom: rom_core,
         rom_error: rom.as_ref().err().map(|e| e.to_string()),
         relative_error,
@@ -401,9 +457,92 @@ pub fn run_3d(
         rom_velocity,
         metrics,
         settling,
+        maps: maps.maps,
         summary,
         measured,
     })
+}
+
+/// The engine's Poincaré maps of a run, or why there are none.
+#[derive(Default)]
+struct EngineMaps {
+    maps: Vec<PoincareMap>,
+    region: Option<(f64, f64)>,
+    error: Option<String>,
+}
+
+impl EngineMaps {
+    fn fixed_point(&self) -> Option<f64> {
+        self.maps.first().map(|m| m.fixed_point)
+    }
+    fn contraction(&self) -> Option<f64> {
+        self.maps.first().map(|m| m.contraction)
+    }
+    fn contraction_worst(&self) -> Option<f64> {
+        (!self.maps.is_empty()).then(|| self.maps.iter().map(|m| m.contraction).fold(0.0, f64::max))
+    }
+}
+
+/// The engine's maps at the scene's `poincare_shifts` offsets and
+/// `poincare_points` samples over `region` (a map without a fixed point
+/// there is reported, not fatal: the run's other figures stand).
+fn engine_poincare(
+    setup: &EngineSetup,
+    scene: &Scene,
+    region: (f64, f64),
+    progress: impl FnMut(),
+) -> EngineMaps {
+    let a = &scene.analysis;
+    let period = 1.0 / scene.drive.frequency;
+    let request = MapRequest {
+        offsets: (0..a.poincare_shifts)
+            .map(|k| period * k as f64 / a.poincare_shifts as f64)
+            .collect(),
+        region,
+        points: a.poincare_points,
+    };
+    match engine_maps(setup, &request, progress) {
+        Ok(maps) => EngineMaps {
+            maps,
+            region: Some(region),
+            error: None,
+        },
+        Err(err) => EngineMaps {
+            maps: Vec::new(),
+            region: Some(region),
+            error: Some(err.to_string()),
+        },
+    }
+}
+
+/// The region the engine's maps sample: the scene's `poincare_region`, else
+/// the ROM's (the same region, so the two maps compare point by point),
+/// else the ROM's rule applied to the run: the tip velocities and the last
+/// cycle's body velocities, widened by a quarter on each side.
+fn map_region(
+    scene: &Scene,
+    rom: Option<&RomReport>,
+    setup: &EngineSetup,
+    last_cycle: &[f64],
+) -> (f64, f64) {
+    if let Some([lo, hi]) = scene.analysis.poincare_region {
+        return (lo, hi);
+    }
+    if let Some(r) = rom {
+        return r.region;
+    }
+    let (mut lo, mut hi) = last_cycle
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    for act in &setup.actuators {
+        let (a, b) = act.drive.range_of_derivative(1);
+        lo = lo.min(a);
+        hi = hi.max(b);
+    }
+    let pad = 0.25 * (hi - lo);
+    (lo - pad, hi + pad)
 }
 
 /// The 3-D run alone (no reduced-order job beside it): the last cycle's

@@ -22,6 +22,7 @@ use crate::rom::tip::VoltageInput;
 use crate::rom::{Device, IntegrationError};
 use crate::scene::{DeviceKind, Scene, SceneError, TipMode};
 use crate::waveform::{Waveform, WaveformError};
+use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 use thiserror::Error;
@@ -391,15 +392,25 @@ pub fn default_region(device: &Device, steady: &SteadyState) -> (f64, f64) {
 /// the tip state at τ (only needed for voltage-driven tips).
 fn shift_reference(steady: &SteadyState) -> Option<crate::rom::Trajectory> {
     steady.trajectory.tip_states(0.0)?;
-    let mut tr = steady.trajectory.clone();
     let shift = steady.cycle_start;
-    tr.segments
-        .retain(|s| s.t1 > shift && s.t0 < shift + 2.0 * steady.period);
-    for s in &mut tr.segments {
-        s.t0 -= shift;
-        s.t1 -= shift;
-    }
-    Some(tr)
+    // Only the two periods kept are copied (the run from rest before them
+    // is most of the trajectory).
+    let segments = steady
+        .trajectory
+        .segments
+        .iter()
+        .filter(|s| s.t1 > shift && s.t0 < shift + 2.0 * steady.period)
+        .map(|s| {
+            let mut s = s.clone();
+            s.t0 -= shift;
+            s.t1 -= shift;
+            s
+        })
+        .collect();
+    Some(crate::rom::Trajectory {
+        system: steady.trajectory.system.clone(),
+        segments,
+    })
 }
 
 /// The full reduced-order job of `scene` (read from `path`).
@@ -476,25 +487,48 @@ pub fn sensitivity(
     progress: &mut impl FnMut(&str),
 ) -> Result<Vec<SensitivityEntry>, JobError> {
     let step = scene.analysis.sensitivity_step;
-    let mut out = Vec::new();
-    for key in scene.sensitivity_keys() {
-        for change in [-step, step] {
+    let cases: Vec<(String, f64)> = scene
+        .sensitivity_keys()
+        .into_iter()
+        .flat_map(|key| [(key.clone(), -step), (key, step)])
+        .collect();
+    // Each perturbed plant is its own steady state: in parallel (the same
+    // results in the same order).
+    let velocities: Vec<f64> = cases
+        .par_iter()
+        .map(|(key, change)| perturbed_velocity(scene, path, inputs, key, *change))
+        .collect::<Result<_, JobError>>()?;
+    Ok(cases
+        .into_iter()
+        .zip(velocities)
+        .map(|((key, change), mean_velocity)| {
             progress("sensitivity");
-            let mut plant = scene.with_scaled(&key, 1.0 + change);
-            // A plant whose μ_k is off upward keeps μ_s ≥ μ_k.
-            plant.friction.mu_s = plant.friction.mu_s.max(plant.friction.mu_k);
-            plant.validate(path)?;
-            let device = build_device(&plant, path, inputs)?;
-            let (_, m) = steady_metrics(&device, &plant, Approach::Shooting)?;
-            out.push(SensitivityEntry {
-                key: key.clone(),
+            SensitivityEntry {
+                key,
                 change,
-                mean_velocity: m.mean_velocity,
-                e_ss: analysis::steady_state_error(m.mean_velocity, nominal_velocity),
-            });
-        }
-    }
-    Ok(out)
+                mean_velocity,
+                e_ss: analysis::steady_state_error(mean_velocity, nominal_velocity),
+            }
+        })
+        .collect())
+}
+
+/// The steady v̄ of the plant with `key` scaled by `1 + change`, played the
+/// nominal plant's `inputs`, m/s.
+fn perturbed_velocity(
+    scene: &Scene,
+    path: &Path,
+    inputs: Option<&[VoltageInput]>,
+    key: &str,
+    change: f64,
+) -> Result<f64, JobError> {
+    let mut plant = scene.with_scaled(key, 1.0 + change);
+    // A plant whose μ_k is off upward keeps μ_s ≥ μ_k.
+    plant.friction.mu_s = plant.friction.mu_s.max(plant.friction.mu_k);
+    plant.validate(path)?;
+    let device = build_device(&plant, path, inputs)?;
+    let (_, m) = steady_metrics(&device, &plant, Approach::Shooting)?;
+    Ok(m.mean_velocity)
 }
 
 /// The position scan of a scene's `[scan]` section: the scene's drive and

@@ -113,11 +113,31 @@ pub fn write_timeseries(path: &Path, tr: &Trajectory, spec: TimeSeriesSpec) -> i
 pub fn write_table(path: &Path, table: &TimeSeriesTable) -> io::Result<()> {
     let mut w = csv::Writer::from_path(path).map_err(csv_error)?;
     w.write_record(&table.header).map_err(csv_error)?;
+    // The run from rest is ~10⁵ rows: one digit buffer for all of them,
+    // shortest round-trip digits from ryu (the slow part was formatting).
+    let mut digits = ryu::Buffer::new();
     for row in &table.rows {
-        w.write_record(row.iter().map(|x| format!("{x:e}")))
-            .map_err(csv_error)?;
+        for &x in row {
+            w.write_field(float_field(&mut digits, x))
+                .map_err(csv_error)?;
+        }
+        w.write_record(None::<&[u8]>).map_err(csv_error)?;
     }
     w.flush()
+}
+
+/// `x` in the shortest digits that read back to the same f64 (non-finite
+/// values, which no table should hold, as Rust writes them).
+fn float_field(digits: &mut ryu::Buffer, x: f64) -> &str {
+    if x.is_finite() {
+        digits.format_finite(x)
+    } else if x.is_nan() {
+        "NaN"
+    } else if x > 0.0 {
+        "inf"
+    } else {
+        "-inf"
+    }
 }
 
 fn state_name(s: &ContactState) -> &'static str {

@@ -17,10 +17,11 @@ pub struct CoreSummary {
     pub p2p_position: f64,
     /// m/s.
     pub fixed_point: f64,
-    /// γ (3-D: observed per-cycle decay).
-    pub contraction: f64,
-    /// γ* (3-D: largest observed per-cycle decay).
-    pub contraction_worst: f64,
+    /// γ of the map at τ = 0 (3-D: the engine's own map; absent when
+    /// `engine.poincare = false`).
+    pub contraction: Option<f64>,
+    /// γ*, the largest γ over the shifted maps (absent as `contraction`).
+    pub contraction_worst: Option<f64>,
     /// κ.
     pub settling_cycles: Option<usize>,
     /// κ_est.
@@ -37,8 +38,8 @@ impl CoreSummary {
             ("p2p_velocity", Some(self.p2p_velocity)),
             ("p2p_position", Some(self.p2p_position)),
             ("fixed_point", Some(self.fixed_point)),
-            ("contraction", Some(self.contraction)),
-            ("contraction_worst", Some(self.contraction_worst)),
+            ("contraction", self.contraction),
+            ("contraction_worst", self.contraction_worst),
             ("settling_cycles", self.settling_cycles.map(|c| c as f64)),
             (
                 "settling_cycles_estimate",
@@ -58,6 +59,17 @@ pub struct MapSummary {
     pub fixed_point: f64,
     /// Contraction γ on the region.
     pub contraction: f64,
+}
+
+impl MapSummary {
+    /// The summary of `map`.
+    pub fn of(map: &crate::analysis::PoincareMap) -> Self {
+        MapSummary {
+            offset: map.offset,
+            fixed_point: map.fixed_point,
+            contraction: map.contraction,
+        }
+    }
 }
 
 /// Summary of a reduced-order run.
@@ -107,8 +119,8 @@ impl Summary {
                 p2p_velocity: m.p2p_velocity,
                 p2p_position: m.p2p_position,
                 fixed_point: report.maps[0].fixed_point,
-                contraction: report.contraction(),
-                contraction_worst: report.contraction_worst(),
+                contraction: Some(report.contraction()),
+                contraction_worst: Some(report.contraction_worst()),
                 settling_cycles: report.settling.cycles,
                 settling_cycles_estimate: report.settling_estimate,
                 stick_fraction: m.stick_fraction,
@@ -126,15 +138,7 @@ impl Summary {
             potential_stick_fraction: report.sticking.potential_fraction.clone(),
             sticking: report.sticking.clone(),
             poincare_region: [report.region.0, report.region.1],
-            poincare_maps: report
-                .maps
-                .iter()
-                .map(|p| MapSummary {
-                    offset: p.offset,
-                    fixed_point: p.fixed_point,
-                    contraction: p.contraction,
-                })
-                .collect(),
+            poincare_maps: report.maps.iter().map(MapSummary::of).collect(),
             bounds: report.bounds.clone(),
             sensitivity: report.sensitivity.clone(),
             measured: report.measured.as_ref().map(|m| m.summary.clone()),

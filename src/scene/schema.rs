@@ -230,6 +230,14 @@ pub struct Engine {
     /// Write every N-th step to the CSV time series.
     #[serde(default = "default_log_every")]
     pub log_every: usize,
+    /// Build the engine's own Poincaré maps (MODEL §5: the steady world's
+    /// body velocity set to X, one period driven) over the ROM's region,
+    /// points and offsets; they give the 3-D `fixed_point`, `contraction`,
+    /// `contraction_worst` and κ_est. Each map sample is one simulated
+    /// period, so `false` saves `poincare_points × poincare_shifts`
+    /// periods (sweeps that do not need γ).
+    #[serde(default = "yes")]
+    pub poincare: bool,
     /// Wear: friction multiplier per actuator (1 = new); model B (the
     /// stage's ROM) applies it too.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -267,6 +275,9 @@ fn default_contact_frequency() -> f64 {
 }
 fn default_prediction_distance() -> f64 {
     1e-4
+}
+fn yes() -> bool {
+    true
 }
 fn default_log_every() -> usize {
     10

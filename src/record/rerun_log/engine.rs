@@ -18,7 +18,9 @@
 //! | `plots/stick/<contact>` | Scalars | 1 sticking, 0 slipping (`stick`) |
 //! | `plots/attitude/{yaw,pitch,roll}` | Scalars | body attitude, rad |
 //! | `states/<contact>` | StateChange | `stick` / `slip` lanes |
-//! | `poincare/...`, `summary` | see [`super::rom`] | Poincaré points (ROM maps and the 3-D run's cycle-to-cycle iterates) and the summary |
+//! | `poincare/3d/offset_<k>` | Points2D | (X, P\[X\]) of the 3-D engine's own k-th map, mm/s |
+//! | `poincare/3d_iterates` | Points2D | the 3-D run's cycle-to-cycle iterates from rest, mm/s |
+//! | `poincare/...`, `summary` | see [`super::rom`] | the ROM's maps, the diagonal and the summary |
 //!
 //! Rows are the engine's logged frames (`--log-every` steps apart), on the
 //! `sim_time` (s, 0 when driving starts) and `step` timelines; contact
@@ -78,7 +80,8 @@ pub fn log_engine_report(rec: &RecordingStream, report: &EngineReport) -> Result
     let observed = observed_iterates(report);
     log_poincare(
         rec,
-        report.rom.as_ref().map(|r| r.maps.as_slice()),
+        report.rom.as_ref().map_or(&[], |r| r.maps.as_slice()),
+        &report.maps,
         Some(Poincare3d { points: &observed }),
     )?;
     log_summary_text(rec, &summary_markdown(&report.summary, scale))

@@ -84,7 +84,7 @@ pub fn log_rom_report(
     if let Some(m) = &report.measured {
         measured_series(rec, m, report.steady.cycle_start)?;
     }
-    log_poincare(rec, Some(&report.maps), None)?;
+    log_poincare(rec, &report.maps, &[], None)?;
     log_summary_text(rec, &summary_markdown(summary))
 }
 
