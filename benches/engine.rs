@@ -3,11 +3,11 @@
 //! engine's own Poincaré maps against the ROM's.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use piezostep::analysis::shifted_maps;
+use piezostep::engine::poincare::{engine_maps, MapRequest};
 use piezostep::engine::run_engine;
 use piezostep::engine::EngineSetup;
 use piezostep::job::engine::{engine_setup, run_3d};
-use piezostep::analysis::shifted_maps;
-use piezostep::engine::poincare::{engine_maps, MapRequest};
 use piezostep::job::{run_rom, scene_device};
 use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
@@ -148,8 +148,18 @@ fn engine(c: &mut Criterion) {
 /// voltage scenes' —, same model), in the same process.
 fn tips(c: &mut Criterion) {
     for (device, kinematic, voltage, fixed) in [
-        ("tripod", "tripod.toml", "tripod_voltage.toml", ["engine.dt=1e-5", "engine.min_dt=0"]),
-        ("stage", "stage.toml", "stage_voltage.toml", ["engine.dt=1e-6", "engine.min_dt=0"]),
+        (
+            "tripod",
+            "tripod.toml",
+            "tripod_voltage.toml",
+            ["engine.dt=1e-5", "engine.min_dt=0"],
+        ),
+        (
+            "stage",
+            "stage.toml",
+            "stage_voltage.toml",
+            ["engine.dt=1e-6", "engine.min_dt=0"],
+        ),
     ] {
         let mut group = c.benchmark_group(format!("tips/{device}"));
         group.sample_size(10);
@@ -175,13 +185,7 @@ fn poincare(c: &mut Criterion) {
         let rom = run_rom(&scene, &path, |_| {}).unwrap();
         let a = &scene.analysis;
         let period = 1.0 / scene.drive.frequency;
-        let request = MapRequest {
-            offsets: (0..a.poincare_shifts)
-                .map(|k| period * k as f64 / a.poincare_shifts as f64)
-                .collect(),
-            region: rom.region,
-            points: a.poincare_points,
-        };
+        let request = MapRequest::evenly(period, a.poincare_shifts, rom.region, a.poincare_points);
         let mut group = c.benchmark_group(format!("poincare/{}", name.trim_end_matches(".toml")));
         group.sample_size(10);
         group.bench_function("engine_3d", |b| {
@@ -190,9 +194,16 @@ fn poincare(c: &mut Criterion) {
         group.bench_function("rom", |b| {
             b.iter(|| {
                 black_box(
-                    shifted_maps(&device, None, a.poincare_shifts, rom.region, a.poincare_points, || {})
-                        .unwrap()
-                        .len(),
+                    shifted_maps(
+                        &device,
+                        None,
+                        a.poincare_shifts,
+                        rom.region,
+                        a.poincare_points,
+                        || {},
+                    )
+                    .unwrap()
+                    .len(),
                 )
             })
         });

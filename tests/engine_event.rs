@@ -208,3 +208,45 @@ fn min_dt_is_validated() {
     let e = piezostep::scene::load_scene(&scene_path("tripod.toml"), &sets).unwrap_err();
     assert!(e.to_string().contains("engine.dt"), "{e}");
 }
+
+#[test]
+fn stick_fraction_is_time_weighted_and_converges_with_the_floor() {
+    // The tripod at 100 µm sticks once per cycle (ROM: 6.05 % of it). With
+    // event location the stick fraction counts each sub-step's time, so a
+    // contact sticking for part of a base step counts for that part: the
+    // two ends of the stick interval are each located to 1.5 min_dt, and
+    // halving the floor twice moves the fraction by at most
+    // 2 × 1.5 × 1e-6 s / T = 3e-4 (measured 3e-6). A fixed step counts a
+    // whole step per state at its end: at 1e-5 s it reads 7.8 %, further
+    // from the ROM than the time-weighted 6.3 %.
+    let amp = "drive.amplitude=100e-6";
+    let located = |floor: &str| {
+        let sets = [amp, "engine.dt=1e-4", floor, "engine.poincare=false"];
+        run("tripod.toml", &sets).summary
+    };
+    let (coarse, fine) = (
+        located("engine.min_dt=1e-6"),
+        located("engine.min_dt=2.5e-7"),
+    );
+    let (a, b) = (coarse.core.stick_fraction, fine.core.stick_fraction);
+    assert!(
+        a > 0.0 && (a - b).abs() <= 2.0 * 1.5 * 1e-6 / 0.01,
+        "{a} vs {b}"
+    );
+    let fixed = run(
+        "tripod.toml",
+        &[
+            amp,
+            "engine.dt=1e-5",
+            "engine.min_dt=0",
+            "engine.poincare=false",
+        ],
+    )
+    .summary;
+    let rom = coarse.rom.as_ref().unwrap().stick_fraction;
+    assert!(
+        (a - rom).abs() < (fixed.core.stick_fraction - rom).abs(),
+        "located {a}, fixed {}, ROM {rom}",
+        fixed.core.stick_fraction
+    );
+}

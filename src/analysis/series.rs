@@ -5,8 +5,8 @@
 
 use super::metrics::CycleMetrics;
 
-/// Velocity samples `v[k]` at `t = k dt`, positions `y[k]`, and per-sample
-/// stick flags of each contact (`stick[k]` bit i).
+/// Velocity samples `v[k]` at `t = k dt`, positions `y[k]`, and per step
+/// the share of its time each contact stuck.
 pub struct Series<'a> {
     /// Step, s.
     pub dt: f64,
@@ -16,8 +16,9 @@ pub struct Series<'a> {
     pub y: &'a [f64],
     /// Velocity along y, m/s.
     pub v: &'a [f64],
-    /// Stick bitmask per sample (sample 0 excluded: `stick[k]` is sample k + 1).
-    pub stick: &'a [u64],
+    /// Per step from sample k to k + 1, `contacts + 1` values: the share
+    /// of the step in which any contact stuck, then each contact's.
+    pub stick: &'a [f64],
     /// Number of contacts.
     pub contacts: usize,
 }
@@ -67,11 +68,11 @@ impl Series<'_> {
         let (ylo, yhi) = detrended.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
             (a.min(x), b.max(x))
         });
-        let masks = &self.stick[start..end];
-        let any = masks.iter().filter(|&&m| m != 0).count() as f64 / n as f64;
-        let per = (0..self.contacts)
-            .map(|i| masks.iter().filter(|&&m| m >> i.min(63) & 1 == 1).count() as f64 / n as f64)
-            .collect();
+        let stride = self.contacts + 1;
+        let shares = &self.stick[start * stride..end * stride];
+        let mean_of = |j: usize| shares.iter().skip(j).step_by(stride).sum::<f64>() / n as f64;
+        let any = mean_of(0);
+        let per = (1..stride).map(mean_of).collect();
         CycleMetrics {
             mean_velocity: mean,
             p2p_velocity: hi - lo,

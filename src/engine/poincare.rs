@@ -39,6 +39,21 @@ pub struct MapRequest {
     pub points: usize,
 }
 
+impl MapRequest {
+    /// `shifts` sections evenly spread over the period (τ = kT/shifts, as
+    /// the ROM's [`crate::analysis::shifted_maps`]), `points` samples over
+    /// `region`.
+    pub fn evenly(period: f64, shifts: usize, region: (f64, f64), points: usize) -> Self {
+        MapRequest {
+            offsets: (0..shifts)
+                .map(|k| period * k as f64 / shifts as f64)
+                .collect(),
+            region,
+            points,
+        }
+    }
+}
+
 /// Why the 3-D maps could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum EngineMapError {

@@ -59,8 +59,15 @@ pub struct EngineRun {
     pub settled_position: [f64; 3],
     /// Body centre of mass as placed (geometry just touching), m.
     pub initial_position: [f64; 3],
-    /// Per driven step (aligned with `records[1..]`): bit i set if contact i sticks.
+    /// Per driven step (aligned with `records[1..]`): bit i set if contact i
+    /// sticks at the step's end.
     pub stick_mask: Vec<u64>,
+    /// Per driven step, `contacts + 1` values: the share of the step's time
+    /// in which any contact stuck, then each contact's share (with event
+    /// location a base step is cut at the switches, so a contact that
+    /// sticks for part of it counts for that part; with fixed steps the
+    /// shares are the end-of-step states, 0 or 1).
+    pub stick_share: Vec<f64>,
     /// Time step, s.
     pub dt: f64,
     /// Steps taken, rejected and refined while driven.
@@ -173,6 +180,7 @@ pub fn run_engine(
     records.push(record(&stepper.world, 0.0));
     let mut frames = vec![frame(&stepper.world, 0, &stepper.last)];
     let mut stick_mask = Vec::with_capacity(steps);
+    let mut stick_share = Vec::with_capacity(steps * (stepper.last.len() + 1));
     let mut touched = vec![false; stepper.world.driven.len()];
     let report = (steps / 100).max(1);
     for k in 0..steps {
@@ -184,6 +192,7 @@ pub fn run_engine(
             mask |= (s.stick as u64) << i.min(63);
         }
         stick_mask.push(mask);
+        stick_share.extend(stepper.stick_shares(t_end - k as f64 * dt));
         records.push(record(&stepper.world, t_end));
         if (k + 1) % contact_every == 0 {
             frames.push(frame(&stepper.world, k + 1, &stepper.last));
@@ -203,6 +212,7 @@ pub fn run_engine(
         settled_position: settled,
         initial_position: initial,
         stick_mask,
+        stick_share,
         dt,
         steps: stepper.counts,
         switches: stepper.switches,
@@ -230,6 +240,9 @@ pub(super) struct Stepper<'a> {
     sliding_rate: Vec<f64>,
     /// Accepted steps since the last switch.
     since_switch: usize,
+    /// Time in the current base step during which any contact stuck, then
+    /// each contact, s.
+    stick_time: Vec<f64>,
 }
 
 /// What a rollback restores: the state of [`Stepper`] before a step.
@@ -267,6 +280,7 @@ impl<'a> Stepper<'a> {
             switches: Vec::new(),
             sliding_rate: vec![0.0; n],
             since_switch: 0,
+            stick_time: vec![0.0; n + 1],
         })
     }
 
@@ -330,11 +344,13 @@ impl<'a> Stepper<'a> {
     /// [`Stepper::switch_possible`]): cloning the world costs about as much
     /// as a step.
     pub(super) fn advance(&mut self, t0: f64, t1: f64) {
+        self.stick_time.iter_mut().for_each(|s| *s = 0.0);
         let Some(floor) = self.setup.solver.min_dt else {
             let before = self.tracker.states().to_vec();
             self.step(t1, t1 - t0);
             self.counts.taken += 1;
             self.log_switches(&before, t1);
+            self.count_stick(t1 - t0);
             return;
         };
         let base = t1 - t0;
@@ -373,6 +389,7 @@ impl<'a> Stepper<'a> {
                 *rate = (Vector::from(s.sliding) - *old).length() / step;
             }
             self.since_switch = if switched { 0 } else { self.since_switch + 1 };
+            self.count_stick(step);
             self.counts.taken += 1;
             if step < base * (1.0 - 1e-9) {
                 self.counts.refined += 1;
@@ -383,6 +400,24 @@ impl<'a> Stepper<'a> {
                 h = t1 - t;
             }
         }
+    }
+
+    /// Add an accepted step of `h` s to the stick time of every contact
+    /// that sticks after it (and to "any" if one does).
+    fn count_stick(&mut self, h: f64) {
+        let states = self.tracker.states();
+        for (i, _) in states.iter().enumerate().filter(|(_, &s)| s) {
+            self.stick_time[i + 1] += h;
+        }
+        if states.iter().any(|&s| s) {
+            self.stick_time[0] += h;
+        }
+    }
+
+    /// The stick shares of the base step of `base` s just advanced: any
+    /// contact, then each (see [`EngineRun::stick_share`]).
+    fn stick_shares(&self, base: f64) -> impl Iterator<Item = f64> + '_ {
+        self.stick_time.iter().map(move |t| (t / base).min(1.0))
     }
 
     /// Drive from `t0` to `t1` on the base grid (multiples of `engine.dt`),

@@ -494,13 +494,7 @@ fn engine_poincare(
 ) -> EngineMaps {
     let a = &scene.analysis;
     let period = 1.0 / scene.drive.frequency;
-    let request = MapRequest {
-        offsets: (0..a.poincare_shifts)
-            .map(|k| period * k as f64 / a.poincare_shifts as f64)
-            .collect(),
-        region,
-        points: a.poincare_points,
-    };
+    let request = MapRequest::evenly(period, a.poincare_shifts, region, a.poincare_points);
     match engine_maps(setup, &request, progress) {
         Ok(maps) => EngineMaps {
             maps,
@@ -575,7 +569,7 @@ fn series_of<'a>(run: &'a EngineRun, scene: &Scene, y: &'a [f64], v: &'a [f64]) 
         period: 1.0 / scene.drive.frequency,
         y,
         v,
-        stick: &run.stick_mask,
+        stick: &run.stick_share,
         contacts: run.contact_names.len(),
     }
 }
