@@ -1,7 +1,7 @@
 //! The MODEL §5 quantities for a uniformly sampled run (the 3-D engine):
-//! the last drive cycle is the steady one; the Poincaré contraction cannot be
-//! sampled (one 3-D run per initial velocity), so it is *observed* from the
-//! run from rest as the per-cycle decay of the distance to the steady cycle.
+//! the last drive cycle is the steady one, and the run from rest shows an
+//! *observed* per-cycle decay of the distance to it. (That decay is not the
+//! map's γ: the engine's own Poincaré maps are `crate::engine::poincare`.)
 
 use super::metrics::CycleMetrics;
 
