@@ -500,3 +500,16 @@ fn compare_reports_the_3d_run_against_the_rom_with_its_figure() {
     let png = std::fs::read(dir.path().join("compare_velocity.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
+
+#[test]
+fn plotting_takes_a_table_and_does_not_import_the_sweep() {
+    // Data flows one way, sweep → table → plot (issue 13): the plot module
+    // names no item of the sweep module.
+    let plot = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/study/plot.rs"),
+    )
+    .unwrap();
+    for forbidden in ["super::sweep", "study::sweep", "crate::study::sweep"] {
+        assert!(!plot.contains(forbidden), "plot.rs refers to {forbidden}");
+    }
+}

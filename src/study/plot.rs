@@ -7,7 +7,6 @@
 //! grid, with their colour scales. Text uses an embedded DejaVu Sans (no
 //! system fonts needed).
 
-use super::sweep::SweepManifest;
 use super::StudyError;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -30,7 +29,9 @@ fn register_font() {
     });
 }
 
-/// One sweep's numbers, by column name, per point (NaN where missing).
+/// One sweep's numbers, by column name, per point (NaN where missing):
+/// what the plots take. The sweep module reads its CSV into one
+/// (`read_table`); plotting knows no sweep.
 pub struct SweepTable {
     /// Varied keys.
     pub keys: Vec<String>,
@@ -41,29 +42,6 @@ pub struct SweepTable {
 }
 
 impl SweepTable {
-    /// Read `csv` (rows of `manifest`'s grid).
-    pub fn read(csv: &Path, manifest: &SweepManifest) -> Result<SweepTable, StudyError> {
-        let grid = manifest.grid();
-        let header = super::sweep::header(&grid);
-        let rows = super::sweep::finished_rows(csv, &header, &grid)?;
-        let number = |s: &String| s.parse::<f64>().unwrap_or(f64::NAN);
-        let keys: Vec<String> = grid.axes.iter().map(|a| a.key.clone()).collect();
-        let values = (0..keys.len())
-            .map(|k| rows.values().map(|r| number(&r[1 + k])).collect())
-            .collect();
-        let columns = header
-            .iter()
-            .enumerate()
-            .skip(1 + keys.len())
-            .map(|(c, name)| (name.clone(), rows.values().map(|r| number(&r[c])).collect()))
-            .collect();
-        Ok(SweepTable {
-            keys,
-            values,
-            columns,
-        })
-    }
-
     /// Whether any row has a value in `column`.
     fn has(&self, column: &str) -> bool {
         self.columns

@@ -12,6 +12,7 @@
 //! keeps the finished rows and computes only the missing points.
 
 use super::grid::{Axis, Grid, Shard};
+use super::plot::SweepTable;
 use super::{io_error, StudyError};
 use crate::job::engine::run_3d;
 use crate::job::run_rom;
@@ -335,13 +336,37 @@ pub fn run_sweep(
     })
 }
 
+/// The numbers of a sweep's CSV (rows of `manifest`'s grid) as the table
+/// the plots take.
+pub fn read_table(csv: &Path, manifest: &SweepManifest) -> Result<SweepTable, StudyError> {
+    let grid = manifest.grid();
+    let header = header(&grid);
+    let rows = finished_rows(csv, &header, &grid)?;
+    let number = |s: &String| s.parse::<f64>().unwrap_or(f64::NAN);
+    let keys: Vec<String> = grid.axes.iter().map(|a| a.key.clone()).collect();
+    let values = (0..keys.len())
+        .map(|k| rows.values().map(|r| number(&r[1 + k])).collect())
+        .collect();
+    let columns = header
+        .iter()
+        .enumerate()
+        .skip(1 + keys.len())
+        .map(|(c, name)| (name.clone(), rows.values().map(|r| number(&r[c])).collect()))
+        .collect();
+    Ok(SweepTable {
+        keys,
+        values,
+        columns,
+    })
+}
+
 /// The plots of a complete sweep, beside its CSV.
 pub(crate) fn write_plots(
     csv: &Path,
     manifest: &SweepManifest,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, StudyError> {
-    let table = super::plot::SweepTable::read(csv, manifest)?;
+    let table = read_table(csv, manifest)?;
     let scene = Path::new(&manifest.scene)
         .file_stem()
         .map_or(String::new(), |s| s.to_string_lossy().into_owned());
