@@ -173,6 +173,21 @@ fn bad_set_values_name_the_key_and_what_is_allowed() {
         &["tripod.leg_mass", "total_mass"],
     );
     expect_error(None, &["track.tilt=2"], &["track.tilt", "π/2"]);
+    // Steeper than atan μ_k = atan 0.4 = 0.3805 rad, kinetic friction cannot
+    // hold the sliding tripod: no steady state, refused by name (found by
+    // tests/bad_input.rs: it used to fail in the Poincaré analysis, exit 1).
+    expect_error(
+        None,
+        &["track.tilt=-0.385"],
+        &["track.tilt", "μ_k × contact load"],
+    );
+    expect_error(None, &["track.tilt=0.385"], &["track.tilt", "slides away"]);
+    // Counts have ceilings (a 2⁶³ − 1 point map aborted on allocation).
+    expect_error(
+        None,
+        &["analysis.poincare_points=9223372036854775807"],
+        &["analysis.poincare_points", "an integer from 3 to 100000"],
+    );
     expect_error(
         None,
         &["drive.direction=2"],

@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{piezostep, scene_path};
+use common::{free_port, piezostep, scene_path};
 use piezostep::model::load_urdf;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -277,17 +277,6 @@ fn view_opens_a_recording_in_the_viewer_and_rejects_other_files() {
     let o = piezostep(&["view", dir.path().join("missing.rrd").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no such recording"));
-}
-
-/// A free TCP port on localhost (bound and released; a race with other
-/// processes is possible but harmless here: the server would fail to start
-/// and the test would say so).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 #[test]

@@ -239,7 +239,10 @@ fn resume_keeps_finished_rows_and_computes_only_the_missing_points() {
 #[test]
 fn shards_partition_the_grid_and_merge_back_to_the_unsharded_sweep() {
     let root = tempfile::tempdir().unwrap();
-    let varies = ["drive.phase=0:1:4", "friction.mu_k=0.15,0.2"];
+    // 18 phases: values such as 4/17 that a JSON parser without
+    // float_roundtrip reads back 1 ulp off, which made merge reject the
+    // sweep's own rows (found by the Slurm test).
+    let varies = ["drive.phase=0:1:18", "friction.mu_k=0.15,0.2"];
     let whole = root.path().join("whole");
     let full = run_sweep(
         &options("stage.toml", &varies, EngineChoice::Rom, &whole),

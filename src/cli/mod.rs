@@ -181,6 +181,9 @@ pub enum Command {
         /// Recording file, e.g. out/tripod/tripod.rrd.
         file: PathBuf,
     },
+    /// Print the scene-key reference (Markdown, generated from the scene
+    /// schema: every key, its type, default and meaning; docs/scene-keys.md).
+    Keys,
     /// Print a URDF model's link/joint tree, masses and drivable joints.
     Inspect {
         /// URDF file, e.g. models/tripod_stepper.urdf.
@@ -254,6 +257,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Rom { args, record } => rom::run(&args, &record),
         Command::Poincare { args, points } => poincare::run(&args, points),
         Command::Inspect { model } => inspect::run(&model),
+        Command::Keys => {
+            print!("{}", crate::scene::key_reference());
+            Ok(())
+        }
         Command::Run {
             args,
             record,

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 pub use filter::Butterworth;
 
 /// The measurement chain of a scene (`[instrument]`).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Instrument {
     /// Seed of the sensor-noise generator.
@@ -68,7 +68,7 @@ fn default_warmup_periods() -> usize {
 }
 
 /// A Butterworth low-pass stage.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FilterSpec {
     /// Order (poles), ≥ 1.
@@ -82,7 +82,7 @@ pub struct FilterSpec {
 }
 
 /// How velocity is estimated from the sampled position.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, tag = "method", rename_all = "lowercase")]
 pub enum VelocitySpec {
     /// The lab's two first-order low-pass stages (MODEL §7B).
@@ -169,12 +169,23 @@ impl Instrument {
             );
         };
         sensor.check()?;
-        if self.record_periods == 0 {
-            return bad("record_periods", "an integer ≥ 1");
+        if !(1..=100_000).contains(&self.record_periods) {
+            return bad("record_periods", "an integer from 1 to 100000");
+        }
+        if self.warmup_periods > 100_000 {
+            return bad("warmup_periods", "an integer from 0 to 100000");
         }
         let rate = self.adc.as_ref().map_or(0.0, |a| a.rate);
         if rate * period < 4.0 {
             return bad("adc.rate", "at least 4 samples per drive period");
+        }
+        // The record is held in memory: at most 10⁸ samples (0.8 GB).
+        let samples = rate * period * (self.record_periods + self.warmup_periods) as f64;
+        if samples > 1e8 {
+            return bad(
+                "adc.rate",
+                "at most 1e8 samples over the record and its warm-up (rate × period × periods)",
+            );
         }
         for (i, f) in self.filters.iter().enumerate() {
             if f.order == 0 || f.order > 12 {

@@ -14,7 +14,7 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 /// A displacement sensor with its amplifier.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Sensor {
     /// Sensitivity, V/m (the lab's inductive sensors: 0.2012 V/µm = 2.012e5 V/m).
@@ -27,7 +27,8 @@ pub struct Sensor {
     /// omitted = the middle of the range (0 without a range).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start: Option<f64>,
-    /// RMS noise referred to the position, m (white, Gaussian, one value per
+    /// RMS noise referred to the position, m (white, Gaussian from a seeded
+    /// ChaCha8, one value per
     /// sample).
     #[serde(default)]
     pub noise: f64,
@@ -41,7 +42,7 @@ fn one() -> f64 {
 }
 
 /// An analog-to-digital converter.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Adc {
     /// Resolution, bits (1 … 32).

@@ -7,7 +7,7 @@ use super::{min_max, InstrumentError, Measured, MeasuredSeries};
 use serde::{Deserialize, Serialize};
 
 /// A camera and the way positions are read from it.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Video {
     /// Frames per second (lab: 60).
@@ -50,8 +50,9 @@ impl Video {
         if !(self.distance.is_finite() && self.distance >= 0.0) {
             return bad("distance", "a finite distance ≥ 0 m");
         }
-        if !(self.max_time.is_finite() && self.max_time * self.frame_rate >= 2.0) {
-            return bad("max_time", "a finite time covering at least two frames, s");
+        let frames = self.max_time * self.frame_rate;
+        if !(self.max_time.is_finite() && (2.0..=1e8).contains(&frames)) {
+            return bad("max_time", "a finite time covering 2 to 1e8 frames, s");
         }
         Ok(())
     }

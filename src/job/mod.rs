@@ -419,6 +419,7 @@ pub fn run_rom(
     path: &Path,
     mut progress: impl FnMut(&str),
 ) -> Result<RomReport, JobError> {
+    scene.check_held_on_track(path)?;
     let (device, input) = scene_device(scene, path)?;
     progress("steady state");
     // The run from rest is kept whole: settling is measured on it.

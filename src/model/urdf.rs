@@ -51,11 +51,81 @@ pub fn load_urdf(path: &Path) -> Result<DeviceDescription, UrdfError> {
 /// Parse and check URDF text; `path` names the file in messages and anchors
 /// relative mesh paths.
 pub fn parse_urdf(text: &str, path: &Path) -> Result<DeviceDescription, UrdfError> {
-    let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Syntax {
-        path: path.to_path_buf(),
-        message: e.to_string().replace('\n', " "),
+    let robot = urdf_rs::read_from_string(text).map_err(|e| {
+        let parser = e.to_string().replace('\n', " ");
+        UrdfError::Syntax {
+            path: path.to_path_buf(),
+            message: match locate_syntax_error(text) {
+                Some(at) => format!("{at} ({parser})"),
+                None => parser,
+            },
+        }
     })?;
     Checker { path }.description(&robot)
+}
+
+/// Attributes that URDF defines as numbers (one or several, space-separated).
+const NUMERIC_ATTRIBUTES: [&str; 16] = [
+    "value", "ixx", "ixy", "ixz", "iyy", "iyz", "izz", "xyz", "rpy", "radius", "length", "size",
+    "lower", "upper", "effort", "velocity",
+];
+
+/// Where urdf-rs's error is, for a message that names the line and the
+/// element: urdf-rs says only "invalid float literal" or "unexpected end".
+/// A second, diagnostic pass with quick-xml (urdf-rs's own XML reader)
+/// finds the first malformed XML or the first numeric attribute that is
+/// not a number, with the link or joint it is in. None if it finds neither.
+fn locate_syntax_error(text: &str) -> Option<String> {
+    use quick_xml::events::Event;
+    let line_of = |offset: u64| {
+        text[..(offset as usize).min(text.len())]
+            .matches('\n')
+            .count()
+            + 1
+    };
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut owner = String::from("the robot");
+    loop {
+        let start = reader.buffer_position();
+        let element = match reader.read_event() {
+            Err(e) => {
+                return Some(format!(
+                    "line {}: malformed XML: {e}",
+                    line_of(reader.error_position())
+                ))
+            }
+            Ok(Event::Eof) => return None,
+            Ok(Event::Start(e)) | Ok(Event::Empty(e)) => e.into_owned(),
+            Ok(_) => continue,
+        };
+        let tag = String::from_utf8_lossy(element.name().as_ref()).to_string();
+        for attr in element.attributes() {
+            let Ok(attr) = attr else {
+                return Some(format!(
+                    "line {}: <{tag}> in {owner}: malformed attribute",
+                    line_of(start)
+                ));
+            };
+            let key = String::from_utf8_lossy(attr.key.as_ref()).to_string();
+            let value = attr
+                .unescape_value()
+                .map(|v| v.to_string())
+                .unwrap_or_default();
+            if key == "name" && (tag == "link" || tag == "joint") {
+                owner = format!("{tag} '{value}'");
+            }
+            let numeric = NUMERIC_ATTRIBUTES.contains(&key.as_str())
+                && !(tag == "material" || tag == "color" || tag == "texture");
+            let not_numbers = value.trim().is_empty()
+                || value.split_whitespace().any(|v| v.parse::<f64>().is_err());
+            if numeric && not_numbers {
+                return Some(format!(
+                    "line {}: <{tag} {key}=\"{value}\"> in {owner}: {key} must be a number",
+                    line_of(start)
+                ));
+            }
+        }
+    }
 }
 
 struct Checker<'a> {

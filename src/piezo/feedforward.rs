@@ -72,7 +72,7 @@ pub struct OptimalSettings {
 /// The loop is `keep[1] − keep[0]` periods long and not exactly periodic in
 /// one drive period (the FFT grid is not a whole number of points per
 /// period).
-#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LabPipeline {
     /// Zero periods before the drive (lab: 60).

@@ -6,8 +6,10 @@
 //! engine; sections a given engine does not need are ignored by it.
 
 mod load;
+mod reference;
 mod schema;
 mod validate;
 
 pub use load::{apply_set, load_scene, parse_scene, SceneError};
+pub use reference::{key_reference, key_rows, scene_schema, KeyRow};
 pub use schema::*;

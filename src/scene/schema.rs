@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Which device the scene describes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum DeviceKind {
     /// Tripod T-body stepper (model A).
@@ -14,7 +14,7 @@ pub enum DeviceKind {
 }
 
 /// A whole scene.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     /// Name used for output files; defaults to the file stem.
@@ -69,7 +69,7 @@ pub struct Scene {
 /// A body released at rest on the tilted track, undriven (MODEL §7A's
 /// friction ramp; experiments with `procedure = "release"`). The drive is
 /// not used by the 1-D release model.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ReleaseSpec {
     /// Release time on the instrument's clock (the video's t = 0 is its
@@ -92,7 +92,7 @@ fn default_release_duration() -> f64 {
 /// Imperfections of the built device (MODEL §7): the plant deviates from
 /// the nominal scene while the feedforward inputs stay designed for the
 /// nominal one. All default to the ideal device.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Imperfections {
     /// Actual over nominal voltage gain of each actuator (stack gain
@@ -101,24 +101,27 @@ pub struct Imperfections {
     /// Actual over nominal natural frequency of each actuator, –.
     pub omega_scale: [f64; 2],
     /// Timing error of actuator 2's input against actuator 1's, periods
-    /// (a phase error: φ_actual = φ + phase_error).
+    /// (a phase error: φ_actual = φ + phase_error; the waveform's, for
+    /// kinematic tips), within ±½.
     pub phase_error: f64,
     /// Amplifier output limits [min, max], V, applied to the played
-    /// voltages (saturation); omitted = none.
+    /// voltages (saturation; sampled inputs); omitted = none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub amplifier_limit: Option<[f64; 2]>,
     /// Coupling between the stacks that the feedforward does not know of
-    /// [Δκ₁₂, Δκ₂₁], added to `voltage.coupling` in the plant (parametric
-    /// coupling `G_ij = κ_ij (w/ω_j)² G_jj`; not with a measured
-    /// `voltage.frf`), –.
+    /// [Δκ₁₂, Δκ₂₁], within ±1, added to `voltage.coupling` in the plant
+    /// (parametric coupling `G_ij = κ_ij (w/ω_j)² G_jj`; ROM and 3-D; not
+    /// with a measured `voltage.frf`), –.
     pub coupling: [f64; 2],
     /// Offset [x, y] of the moving body's centre of mass from where the
     /// model puts it, m, in the body's horizontal plane (y along the
-    /// motion). The 3-D engine moves the body's centre of mass; model B
+    /// motion), within ±0.1 m. The 3-D engine moves the body's centre of
+    /// mass; model B
     /// shares the weight between the stacks by the lever rule over
     /// `stage.stack_spacing` (x has no first-order effect there: a stack's
     /// two flank contacts carry the load between them). Tripod ROM: no
-    /// effect (its legs are lumped into one contact).
+    /// effect (its legs are lumped into one contact). Both stacks must stay
+    /// loaded.
     pub com_offset: [f64; 2],
     /// Height error of each tip sphere (wear), m, positive = taller, in the
     /// model's order (grouped by actuator, each tip's spheres as the URDF
@@ -128,7 +131,8 @@ pub struct Imperfections {
     /// height) and leave each stack's load — model B's friction capacity —
     /// unchanged (tested to 1 %; the roll moves ~0.6 % between a stack's
     /// two flanks per 20 µm); the tripod's three legs are statically
-    /// determinate, so they tilt the body. Omitted = none.
+    /// determinate, so they tilt the body. Each below its sphere's radius;
+    /// omitted = none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sphere_height: Option<Vec<f64>>,
 }
@@ -157,7 +161,7 @@ impl Imperfections {
 /// A triangular position scan (MODEL §5): step toward +y_trans, reverse the
 /// drive (y_p ↔ −y_p) when the position reaches it, step back to −y_trans,
 /// and so on.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scan {
     /// Turning positions ±y_trans, m (from the start at 0).
@@ -172,7 +176,7 @@ fn default_scan_legs() -> usize {
 }
 
 /// A shipped study: what to vary and with which engines.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Study {
     /// `KEY=SPEC` axes, as for `--vary`.
@@ -187,7 +191,7 @@ fn default_study_engine() -> String {
 }
 
 /// The 3-D engine (MODEL §6): URDF model, actuated joints, solver settings.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Engine {
     /// URDF file, relative to the scene file.
@@ -202,11 +206,14 @@ pub struct Engine {
     /// device's `tip` for all.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tips: Option<Vec<TipMode>>,
-    /// Time step, s (at most T/200 of the drive period; T/100 with event
-    /// location). With `min_dt`, the largest step.
+    /// Time step, s: at most T/200 of the drive period with fixed steps;
+    /// with `min_dt` (event location) the largest (base) step, at most T/50.
+    /// Shipped: tripod 1e-4 and stage 1e-5 with event location; the voltage
+    /// scenes 1e-5 and 1e-6, fixed (see docs/engine.md).
     pub dt: f64,
-    /// Event location: the shortest step a stick/slip switch is located
-    /// to, s (dt/1000 ≤ min_dt < dt); omitted or 0 = fixed steps of `dt`.
+    /// Event location: a stick/slip switch inside a step is located by
+    /// rollback to steps of at most 1.5 × this, s (dt/1000 ≤ min_dt < dt);
+    /// omitted or 0 = fixed steps of `dt`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub min_dt: Option<f64>,
     /// Drive cycles simulated; the last one is analysed.
@@ -224,10 +231,13 @@ pub struct Engine {
     /// Contact spring damping ratio.
     #[serde(default = "one")]
     pub contact_damping: f64,
-    /// Gap below which the engine generates contact points, m.
+    /// Gap below which Rapier makes (speculative) contact points, m, in
+    /// (0, 0.02]. The default 1e-4 is ours: Rapier's own 0.02 turned every
+    /// part within 2 cm of the track into a force-free solver constraint.
     #[serde(default = "default_prediction_distance")]
     pub prediction_distance: f64,
-    /// Write every N-th step to the CSV time series.
+    /// CSV and recording decimation: write every N-th base step (shipped:
+    /// 100 frames per period).
     #[serde(default = "default_log_every")]
     pub log_every: usize,
     /// Build the engine's own Poincaré maps (MODEL §5: the steady world's
@@ -284,7 +294,7 @@ fn default_log_every() -> usize {
 }
 
 /// Waveform family.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum WaveformKind {
     /// The C³ piecewise 5th-order waveform of MODEL §2.
@@ -292,7 +302,7 @@ pub enum WaveformKind {
 }
 
 /// Drive waveform (MODEL §2).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Drive {
     /// Waveform family.
@@ -300,7 +310,8 @@ pub struct Drive {
     pub waveform: WaveformKind,
     /// Frequency, Hz.
     pub frequency: f64,
-    /// Skew `t_n/T`: fraction of the period spent on the rising stroke.
+    /// Skew `t_n/T`: fraction of the period spent on the rising stroke,
+    /// 0.2638 … 0.7362 (outside, the C³ strokes are not monotone).
     pub skew: f64,
     /// Peak-to-peak tip amplitude, m.
     pub amplitude: f64,
@@ -313,7 +324,7 @@ pub struct Drive {
 }
 
 /// Coulomb friction at the tip contacts.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Friction {
     /// Kinetic coefficient μ_k.
@@ -323,7 +334,7 @@ pub struct Friction {
 }
 
 /// Track orientation.
-#[derive(Clone, Debug, PartialEq, Default, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Default, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Track {
     /// Tilt about the horizontal axis normal to y, rad; positive raises the
@@ -337,7 +348,7 @@ pub struct Track {
 }
 
 /// How the tripod's tips move.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum TipMode {
     /// The tips follow the waveform exactly.
@@ -347,7 +358,7 @@ pub enum TipMode {
 }
 
 /// Feedforward input for voltage-driven tips (`tripod.input`, `stage.input`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema)]
 pub enum InputName {
     /// `V_DC = y_p/K_DC`.
     #[serde(rename = "dc")]
@@ -370,10 +381,10 @@ pub enum InputName {
 }
 
 /// Tripod T-body stepper (MODEL §1A).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Tripod {
-    /// Total moving mass M_t, kg.
+    /// Total moving mass M_t (body + 3 legs), kg.
     pub total_mass: f64,
     /// Mass of one leg M_l, kg.
     pub leg_mass: f64,
@@ -381,7 +392,7 @@ pub struct Tripod {
     pub tip: TipMode,
     /// Feedforward input when `tip = "voltage"`.
     pub input: InputName,
-    /// First bending mode of the legs.
+    /// First bending mode of the legs (MODEL §1A).
     pub leg: Leg,
 }
 
@@ -398,7 +409,7 @@ impl Default for Tripod {
 }
 
 /// First bending mode of a bimorph leg (MODEL §1A, §3).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Leg {
     /// Natural frequency ω₁, rad/s.
@@ -426,7 +437,7 @@ impl Default for Leg {
 }
 
 /// Two-stack stage rig (MODEL §1B).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Stage {
     /// Stage mass M, kg.
@@ -465,17 +476,19 @@ impl Default for Stage {
 
 /// First resonance of the two stacks (MODEL §1B, §4:
 /// `ÿ_i + 2ζω ẏ_i + ω² y_i = K₁ F_i + K₂ V_i`).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Stack {
-    /// Natural frequency of each stack [ω₁, ω₂], rad/s.
+    /// Natural frequency of each stack [ω₁, ω₂], rad/s (MODEL §1B: 4147
+    /// and 6150 Hz).
     pub omega: [f64; 2],
     /// Damping ratio ζ.
     pub zeta: f64,
-    /// Static gain K_DC = K₂/ω², m/V.
+    /// Static gain K_DC = K₂/ω², m/V (MODEL §1B: −18.76 dB re 1 µm/V).
     pub dc_gain: f64,
     /// Tip-force coupling K₁ (1 / effective tip mass), 1/kg; F is the
-    /// friction force the stage exerts on the tip.
+    /// friction force the stage exerts on the tip. 1000 (1 g) is assumed:
+    /// MODEL gives none.
     pub force_gain: f64,
 }
 
@@ -495,14 +508,16 @@ impl Default for Stack {
 
 /// Voltage inputs of voltage-driven tips (both devices): DAC, limits,
 /// coupling between the actuators and the optimal inverse's settings.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Voltage {
     /// DAC sample rate, Hz; rounded to a whole number of samples per
-    /// period. 0 = the ideal continuous input (dc/inverse/inverse+friction
-    /// on the tripod only).
+    /// period, samples linearly interpolated. 0 = the ideal continuous
+    /// input (dc/inverse/inverse+friction on the tripod only).
     pub dac_rate: f64,
-    /// Allowed input range [min, max], V; omitted = unlimited.
+    /// Allowed input range [min, max], V (the stacks: −20 … 130 V);
+    /// out-of-range inputs are reported, and clipped if `clip`; omitted =
+    /// unlimited.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub range: Option<[f64; 2]>,
     /// Clip inputs to `range` (otherwise out-of-range inputs are only reported).
@@ -511,10 +526,11 @@ pub struct Voltage {
     /// v1_V[, v2_V]`, one period.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub file: Option<String>,
-    /// Parametric coupling between the two stacks [κ₁₂, κ₂₁]:
-    /// `G_ij = κ_ij (w/ω_j)² G_jj`.
+    /// Parametric coupling between the two stacks [κ₁₂, κ₂₁], –:
+    /// `G_ij = κ_ij (w/ω_j)² G_jj`, zero at DC, growing with frequency.
     pub coupling: [f64; 2],
-    /// Measured 2×2 frequency response CSV (relative to the scene); replaces
+    /// Measured 2×2 frequency response CSV (relative to the scene; columns
+    /// `frequency_hz, g11_re, g11_im, g12_re, …, g22_im`, m/V); replaces
     /// `coupling` and is what the optimal inverse is designed from.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub frf: Option<String>,
@@ -540,12 +556,12 @@ impl Default for Voltage {
 }
 
 /// The optimal inverse's weights and window (MODEL §4).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Optimal {
-    /// Tracking weight gain K (for µm and µm/V).
+    /// Tracking weight gain K (for µm and µm/V; MODEL §4: 1e5).
     pub q_gain: f64,
-    /// ω_c/2π: weight corner and tracking cut-off, Hz.
+    /// ω_c/2π: weight corner and tracking cut-off, Hz (MODEL §4: 3 kHz).
     pub cutoff: f64,
     /// Periods of zero trajectory before the drive (pre-actuation).
     pub pre_periods: usize,
@@ -568,7 +584,7 @@ impl Default for Optimal {
 }
 
 /// Integration settings.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Simulation {
     /// Drive cycles simulated from rest to reach the steady state.
@@ -591,23 +607,27 @@ impl Default for Simulation {
 }
 
 /// Analysis settings (MODEL §5).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Analysis {
     /// Initial velocities sampled per Poincaré map.
     pub poincare_points: usize,
     /// Offsets τ of the shifted maps, evenly spread over the period.
     pub poincare_shifts: usize,
-    /// Velocity region [X_min, X_max] of the maps, m/s; omitted = the range
-    /// of the tip velocities over a period.
+    /// Velocity region [X_min, X_max] of the maps, m/s; omitted = the
+    /// tip-velocity range and the steady body velocity, widened by ¼ of the
+    /// width on each side.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub poincare_region: Option<[f64; 2]>,
-    /// Settling threshold, fraction of the first cycle's distance.
+    /// Settling threshold, fraction of the first cycle's distance (MODEL
+    /// §5: 0.02).
     pub settling_threshold: f64,
-    /// Relative parameter error of the sensitivity study (±).
+    /// Relative parameter error of the sensitivity study (±), –.
     pub sensitivity_step: f64,
     /// Scene keys perturbed by the sensitivity study; omitted = the
-    /// device's defaults.
+    /// device's defaults: ω₁, ζ₁, M_t, μ_k for voltage legs; M_t, μ_k for
+    /// kinematic legs; stack ω₁ (`stage.stack.omega[0]`), ζ, M, μ_k for
+    /// voltage stacks; M, μ_k for kinematic stacks.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensitivity_keys: Option<Vec<String>>,
 }

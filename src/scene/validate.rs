@@ -30,12 +30,15 @@ impl Checker<'_> {
             &format!("a finite number > 0 {unit}"),
         )
     }
-    fn count(&self, key: &str, value: usize, min: usize) -> Result<(), SceneError> {
+    /// An integer in `min ..= max`. Every count has a ceiling: a count
+    /// sizes allocations and loops, and an absurd one (say 2⁶³ − 1) must be
+    /// refused by name rather than abort the process on allocation.
+    fn count(&self, key: &str, value: usize, min: usize, max: usize) -> Result<(), SceneError> {
         self.check(
             key,
             value as f64,
-            value >= min,
-            &format!("an integer ≥ {min}"),
+            (min..=max).contains(&value),
+            &format!("an integer from {min} to {max}"),
         )
     }
 }
@@ -103,7 +106,7 @@ impl Scene {
         }
         if let Some(s) = &self.scan {
             c.positive("scan.y_trans", s.y_trans, "m")?;
-            c.count("scan.legs", s.legs, 1)?;
+            c.count("scan.legs", s.legs, 1, 10_000)?;
         }
         if let Some(e) = &self.engine {
             self.validate_engine(&c, e)?;
@@ -286,6 +289,9 @@ impl Scene {
         let o = &v.optimal;
         c.positive("voltage.optimal.q_gain", o.q_gain, "")?;
         c.positive("voltage.optimal.cutoff", o.cutoff, "Hz")?;
+        c.count("voltage.optimal.pre_periods", o.pre_periods, 0, 10_000)?;
+        c.count("voltage.optimal.periods", o.periods, 1, 10_000)?;
+        c.count("voltage.optimal.post_periods", o.post_periods, 0, 10_000)?;
         c.check(
             "voltage.optimal.periods",
             o.periods as f64,
@@ -340,14 +346,14 @@ impl Scene {
                 ),
             )?;
         }
-        c.count("engine.cycles", e.cycles, 2)?;
+        c.count("engine.cycles", e.cycles, 2, 1_000_000)?;
         c.check(
             "engine.settle_time",
             e.settle_time,
             e.settle_time >= 0.0,
             "a time ≥ 0 s",
         )?;
-        c.count("engine.solver_iterations", e.solver_iterations, 1)?;
+        c.count("engine.solver_iterations", e.solver_iterations, 1, 1000)?;
         c.positive("engine.contact_frequency", e.contact_frequency, "Hz")?;
         c.positive("engine.contact_damping", e.contact_damping, "")?;
         c.check(
@@ -356,7 +362,7 @@ impl Scene {
             e.prediction_distance > 0.0 && e.prediction_distance <= 0.02,
             "a gap in (0, 0.02] m (Rapier's own default is 0.02 m)",
         )?;
-        c.count("engine.log_every", e.log_every, 1)?;
+        c.count("engine.log_every", e.log_every, 1, 1_000_000_000)?;
         c.check(
             "engine.payload_mass",
             e.payload_mass,
@@ -435,8 +441,11 @@ impl Scene {
 
     fn validate_lab(&self, c: &Checker) -> Result<(), SceneError> {
         let l = &self.voltage.lab;
+        c.count("voltage.lab.pre_periods", l.pre_periods, 0, 100_000)?;
+        c.count("voltage.lab.periods", l.periods, 1, 100_000)?;
+        c.count("voltage.lab.post_periods", l.post_periods, 0, 100_000)?;
+        c.count("voltage.lab.fft_points", l.fft_points, 16, 1 << 24)?;
         let total = l.pre_periods + l.periods + l.post_periods;
-        c.count("voltage.lab.periods", l.periods, 1)?;
         c.check(
             "voltage.lab.keep",
             l.keep[1] as f64,
@@ -449,7 +458,7 @@ impl Scene {
             l.fft_points >= 16 * total,
             &format!("at least 16 points per period of the {total}-period window"),
         )?;
-        c.count("voltage.lab.prefilter_order", l.prefilter_order, 1)?;
+        c.count("voltage.lab.prefilter_order", l.prefilter_order, 1, 16)?;
         let nyquist = 0.5 * l.fft_points as f64 * self.drive.frequency / total as f64;
         c.check(
             "voltage.lab.prefilter_cutoff",
@@ -555,19 +564,72 @@ impl Scene {
         Ok(())
     }
 
+    /// For the jobs that analyse a periodic steady state (`rom`, `run`): a
+    /// driven device needs kinetic friction that can hold it on its track.
+    /// If the pull of gravity along the slope, M g |sin θ|, is at least μ_k
+    /// times the contact load, a sliding body never stops sliding relative
+    /// to the tips and runs away downhill: there is no steady state, and
+    /// the scene is refused by name instead of failing in the analysis.
+    /// (The scene itself is valid, so the integrators and the engine still
+    /// take it; a released slide, `[release]`, is not checked.)
+    pub fn check_held_on_track(&self, path: &Path) -> Result<(), SceneError> {
+        let c = &Checker { path };
+        if self.release.is_some() {
+            return Ok(());
+        }
+        let g = crate::rom::GRAVITY;
+        let theta = self.track.tilt;
+        let (mass, load) = match self.device {
+            DeviceKind::Tripod => (
+                self.tripod.total_mass,
+                self.tripod.total_mass * g * theta.cos(),
+            ),
+            DeviceKind::Stage => {
+                let s = &self.stage;
+                let scale = self.engine.as_ref().and_then(|e| e.friction_scale.clone());
+                let scale = scale.unwrap_or_else(|| vec![1.0, 1.0]);
+                let loads = s.preload.unwrap_or([0.5 * s.mass * g * theta.cos(); 2]);
+                let held: f64 = loads
+                    .iter()
+                    .zip(scale.iter().chain(std::iter::repeat(&1.0)))
+                    .map(|(p, k)| p * k)
+                    .sum();
+                (
+                    s.mass,
+                    held * crate::rom::stage::wedge_factor(s.contact_angle),
+                )
+            }
+        };
+        let pull = mass * g * theta.sin().abs();
+        let capacity = self.friction.mu_k * load;
+        c.check(
+            "track.tilt",
+            theta,
+            pull < capacity,
+            &format!(
+                "a tilt that kinetic friction holds: M g |sin θ| = {pull:.3e} N must be below μ_k × contact load = {capacity:.3e} N (steeper, the body slides away downhill and there is no steady state; a released slide is a [release] scene)"
+            ),
+        )
+    }
+
     fn validate_numerics(&self, c: &Checker) -> Result<(), SceneError> {
         let s = &self.simulation;
-        c.count("simulation.max_cycles", s.max_cycles, 3)?;
+        c.count("simulation.max_cycles", s.max_cycles, 3, 10_000_000)?;
         c.check(
             "simulation.steady_tolerance",
             s.steady_tolerance,
             s.steady_tolerance > 0.0 && s.steady_tolerance < 1.0,
             "a fraction between 0 and 1",
         )?;
-        c.count("simulation.samples_per_cycle", s.samples_per_cycle, 16)?;
+        c.count(
+            "simulation.samples_per_cycle",
+            s.samples_per_cycle,
+            16,
+            1_000_000,
+        )?;
         let a = &self.analysis;
-        c.count("analysis.poincare_points", a.poincare_points, 3)?;
-        c.count("analysis.poincare_shifts", a.poincare_shifts, 1)?;
+        c.count("analysis.poincare_points", a.poincare_points, 3, 100_000)?;
+        c.count("analysis.poincare_shifts", a.poincare_shifts, 1, 10_000)?;
         if let Some([lo, hi]) = a.poincare_region {
             c.check(
                 "analysis.poincare_region",

@@ -82,3 +82,51 @@ pub fn worst_e_ss(report: &piezostep::job::RomReport, key: &str) -> f64 {
         .map(|e| e.e_ss.abs())
         .fold(0.0, f64::max)
 }
+
+/// A free TCP port on localhost (bound and released; a race with other
+/// processes is possible but harmless here: the server would fail to start
+/// and the test would say so).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The bodies of the ```sh blocks of a Markdown text, in order.
+pub fn sh_blocks(markdown: &str) -> Vec<String> {
+    markdown
+        .split("```")
+        .skip(1)
+        .step_by(2)
+        .filter_map(|b| b.strip_prefix("sh\n"))
+        .map(String::from)
+        .collect()
+}
+
+/// Dotted keys of a TOML table: every value, and with `tables` every
+/// table too; `[]` marks an array of tables (`instrument.filters[].order`).
+pub fn dotted_keys(t: &toml::Table, prefix: &str, tables: bool, out: &mut Vec<String>) {
+    for (k, v) in t {
+        let p = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(sub) => {
+                if tables {
+                    out.push(p.clone());
+                }
+                dotted_keys(sub, &p, tables, out);
+            }
+            toml::Value::Array(a) if !a.is_empty() && a.iter().all(|x| x.is_table()) => {
+                for x in a {
+                    dotted_keys(x.as_table().unwrap(), &format!("{p}[]"), tables, out);
+                }
+            }
+            _ => out.push(p),
+        }
+    }
+}
