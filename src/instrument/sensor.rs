@@ -28,8 +28,7 @@ pub struct Sensor {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start: Option<f64>,
     /// RMS noise referred to the position, m (white, Gaussian from a seeded
-    /// ChaCha8, one value per
-    /// sample).
+    /// ChaCha8, one value per sample).
     #[serde(default)]
     pub noise: f64,
     /// Voltage gain of the amplifier between sensor and ADC (lab stacks: 10).

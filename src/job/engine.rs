@@ -367,7 +367,7 @@ pub fn run_3d(
     path: &Path,
     mut progress: impl FnMut(f64),
 ) -> Result<EngineReport, JobError> {
-    scene.check_held_on_track(path)?;
+    super::check_held_on_track(scene, path)?;
     let (setup, tips) = engine_setup_with_tips(scene, path)?;
     let e = scene.engine.as_ref().expect("engine section checked");
     let a = &scene.analysis;

@@ -124,6 +124,36 @@ pub fn build_device(
     }
 }
 
+/// For the jobs that analyse a periodic steady state (`rom`, `run`): the
+/// device's kinetic friction must hold it on its tilted track. If the pull
+/// along the slope, |F_ext| = M g |sin θ|, reaches Σ μ_k N (the model's own
+/// contacts: loads, wedge and wear included), a sliding body runs away
+/// downhill and there is no steady state, so the scene is refused by name
+/// instead of failing in the analysis. The scene itself stays valid (the
+/// integrators and the engine take it); a released slide is not checked.
+pub fn check_held_on_track(scene: &Scene, path: &Path) -> Result<(), JobError> {
+    if scene.release.is_some() {
+        return Ok(());
+    }
+    let system = match scene.device {
+        DeviceKind::Tripod => stepper_system(&stepper_params(scene)?),
+        DeviceKind::Stage => stage_system(&stage_params(scene)?),
+    };
+    let (pull, capacity) = (system.external_force.abs(), system.kinetic_capacity());
+    if pull < capacity {
+        return Ok(());
+    }
+    Err(SceneError::Invalid {
+        path: path.to_path_buf(),
+        key: "track.tilt".into(),
+        value: scene.track.tilt.to_string(),
+        allowed: format!(
+            "a tilt that kinetic friction holds: M g |sin θ| = {pull:.3e} N must be below μ_k × contact load = {capacity:.3e} N (steeper, the body slides away downhill and there is no steady state; a released slide is a [release] scene)"
+        ),
+    }
+    .into())
+}
+
 /// The plant as built: the scene with its `[imperfections]` applied to the
 /// actuators (natural frequency and voltage gain per actuator) and, for
 /// prescribed tips, the phase error added to the drive's phase. The
@@ -419,7 +449,7 @@ pub fn run_rom(
     path: &Path,
     mut progress: impl FnMut(&str),
 ) -> Result<RomReport, JobError> {
-    scene.check_held_on_track(path)?;
+    check_held_on_track(scene, path)?;
     let (device, input) = scene_device(scene, path)?;
     progress("steady state");
     // The run from rest is kept whole: settling is measured on it.

@@ -66,6 +66,13 @@ pub struct FrictionSystem {
 }
 
 impl FrictionSystem {
+    /// The largest friction the contacts give while sliding, Σ μ_k N, N. A
+    /// constant `external_force` at least this large keeps a sliding body
+    /// accelerating: it never sticks again and has no periodic steady state.
+    pub fn kinetic_capacity(&self) -> f64 {
+        self.contacts.iter().map(|c| c.mu_k * c.normal_load).sum()
+    }
+
     /// Drive period, s (all tips share one frequency).
     pub fn period(&self) -> f64 {
         self.contacts[0].tip.period()

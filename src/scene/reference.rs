@@ -37,16 +37,20 @@ pub fn scene_schema() -> Value {
     schemars::schema_for!(Scene).as_value().clone()
 }
 
-/// Every key of a scene, in schema order, grouped by top-level section
-/// (`""` for the top-level scalars).
+/// Every key of a scene, grouped by top-level section (`""` for the
+/// top-level scalars), sections and keys in alphabetical order (the
+/// schema's properties are a sorted map).
 pub fn key_rows() -> Vec<(String, Vec<KeyRow>)> {
-    let root = scene_schema();
-    let walker = Walker { root: &root };
+    rows_of(&scene_schema())
+}
+
+fn rows_of(root: &Value) -> Vec<(String, Vec<KeyRow>)> {
+    let walker = Walker { root };
     let mut sections: Vec<(String, Vec<KeyRow>)> = vec![(String::new(), Vec::new())];
     let props = root["properties"]
         .as_object()
         .expect("scene schema has properties");
-    let required = required_of(&root);
+    let required = required_of(root);
     for (name, field) in props {
         let mut rows = Vec::new();
         walker.field(name, field, required.contains(name), None, &mut rows);
@@ -81,7 +85,7 @@ pub fn key_reference() -> String {
          needs it; \"—\": omitted means not used. How scenes are written and \
          checked: [scenes.md](scenes.md).\n",
     );
-    for (section, rows) in key_rows() {
+    for (section, rows) in rows_of(&root) {
         let title = if section.is_empty() {
             "Top level".to_string()
         } else {
@@ -187,10 +191,8 @@ impl Walker<'_> {
                 return;
             }
         }
-        let mut meaning = one_line(&description.unwrap_or_default());
-        for (value, d) in choice_descriptions(t) {
-            meaning += &format!(" `\"{value}\"`: {}", one_line(&d));
-        }
+        let notes = choices(t).unwrap_or_default();
+        let meaning = with_notes(&description.unwrap_or_default(), &notes);
         rows.push(KeyRow {
             key: key.to_string(),
             kind: self.kind(t),
@@ -208,18 +210,22 @@ impl Walker<'_> {
         rows: &mut Vec<KeyRow>,
     ) {
         let tag = variants_tag(variants);
-        let names: Vec<String> = variants.iter().map(|(n, _)| format!("\"{n}\"")).collect();
-        let mut meaning = one_line(&description);
-        for (name, v) in variants {
-            if let Some(d) = v.get("description").and_then(Value::as_str) {
-                meaning += &format!(" `\"{name}\"`: {}", one_line(d));
-            }
-        }
+        let notes: Vec<(String, Option<String>)> = variants
+            .iter()
+            .map(|(n, v)| {
+                (
+                    n.clone(),
+                    v.get("description")
+                        .and_then(Value::as_str)
+                        .map(String::from),
+                )
+            })
+            .collect();
         rows.push(KeyRow {
             key: format!("{key}.{tag}"),
-            kind: names.join(" | "),
+            kind: choice_kind(&notes),
             default: "required".into(),
-            meaning,
+            meaning: with_notes(&description, &notes),
         });
         for (name, v) in variants {
             let req = required_of(v);
@@ -244,12 +250,8 @@ impl Walker<'_> {
 
     /// A value's type in words.
     fn kind(&self, t: &Value) -> String {
-        if let Some(values) = string_choices(t) {
-            return values
-                .iter()
-                .map(|v| format!("\"{v}\""))
-                .collect::<Vec<_>>()
-                .join(" | ");
+        if let Some(values) = choices(t) {
+            return choice_kind(&values);
         }
         let ty = match &t["type"] {
             Value::String(s) => s.clone(),
@@ -280,34 +282,48 @@ impl Walker<'_> {
     }
 }
 
-/// The string values of a unit-variant enum (`enum` or `oneOf` of `const`s).
-fn string_choices(t: &Value) -> Option<Vec<String>> {
+/// The choices of a unit-variant enum (`enum`, or `oneOf` of `const`s with
+/// their doc comments): (value, description).
+fn choices(t: &Value) -> Option<Vec<(String, Option<String>)>> {
     if let Some(e) = t.get("enum").and_then(Value::as_array) {
         return Some(
             e.iter()
                 .filter_map(Value::as_str)
-                .map(String::from)
+                .map(|v| (v.to_string(), None))
                 .collect(),
         );
     }
     let alts = t.get("oneOf")?.as_array()?;
     alts.iter()
-        .map(|a| a.get("const").and_then(Value::as_str).map(String::from))
+        .map(|a| {
+            let value = a.get("const").and_then(Value::as_str)?;
+            let d = a
+                .get("description")
+                .and_then(Value::as_str)
+                .map(String::from);
+            Some((value.to_string(), d))
+        })
         .collect()
 }
 
-/// (value, description) of each documented choice of a unit-variant enum.
-fn choice_descriptions(t: &Value) -> Vec<(String, String)> {
-    let Some(alts) = t.get("oneOf").and_then(Value::as_array) else {
-        return Vec::new();
-    };
-    alts.iter()
-        .filter_map(|a| {
-            let value = a.get("const").and_then(Value::as_str)?;
-            let d = a.get("description").and_then(Value::as_str)?;
-            Some((value.to_string(), d.to_string()))
-        })
-        .collect()
+/// `"a" | "b"`.
+fn choice_kind(choices: &[(String, Option<String>)]) -> String {
+    choices
+        .iter()
+        .map(|(v, _)| format!("\"{v}\""))
+        .collect::<Vec<_>>()
+        .join(" | ")
+}
+
+/// A description followed by each documented choice's own.
+fn with_notes(description: &str, choices: &[(String, Option<String>)]) -> String {
+    let mut text = one_line(description);
+    for (value, d) in choices {
+        if let Some(d) = d {
+            text += &format!(" `\"{value}\"`: {}", one_line(d));
+        }
+    }
+    text
 }
 
 /// The variants of an internally tagged enum: (tag value, variant schema).

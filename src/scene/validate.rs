@@ -564,54 +564,6 @@ impl Scene {
         Ok(())
     }
 
-    /// For the jobs that analyse a periodic steady state (`rom`, `run`): a
-    /// driven device needs kinetic friction that can hold it on its track.
-    /// If the pull of gravity along the slope, M g |sin θ|, is at least μ_k
-    /// times the contact load, a sliding body never stops sliding relative
-    /// to the tips and runs away downhill: there is no steady state, and
-    /// the scene is refused by name instead of failing in the analysis.
-    /// (The scene itself is valid, so the integrators and the engine still
-    /// take it; a released slide, `[release]`, is not checked.)
-    pub fn check_held_on_track(&self, path: &Path) -> Result<(), SceneError> {
-        let c = &Checker { path };
-        if self.release.is_some() {
-            return Ok(());
-        }
-        let g = crate::rom::GRAVITY;
-        let theta = self.track.tilt;
-        let (mass, load) = match self.device {
-            DeviceKind::Tripod => (
-                self.tripod.total_mass,
-                self.tripod.total_mass * g * theta.cos(),
-            ),
-            DeviceKind::Stage => {
-                let s = &self.stage;
-                let scale = self.engine.as_ref().and_then(|e| e.friction_scale.clone());
-                let scale = scale.unwrap_or_else(|| vec![1.0, 1.0]);
-                let loads = s.preload.unwrap_or([0.5 * s.mass * g * theta.cos(); 2]);
-                let held: f64 = loads
-                    .iter()
-                    .zip(scale.iter().chain(std::iter::repeat(&1.0)))
-                    .map(|(p, k)| p * k)
-                    .sum();
-                (
-                    s.mass,
-                    held * crate::rom::stage::wedge_factor(s.contact_angle),
-                )
-            }
-        };
-        let pull = mass * g * theta.sin().abs();
-        let capacity = self.friction.mu_k * load;
-        c.check(
-            "track.tilt",
-            theta,
-            pull < capacity,
-            &format!(
-                "a tilt that kinetic friction holds: M g |sin θ| = {pull:.3e} N must be below μ_k × contact load = {capacity:.3e} N (steeper, the body slides away downhill and there is no steady state; a released slide is a [release] scene)"
-            ),
-        )
-    }
-
     fn validate_numerics(&self, c: &Checker) -> Result<(), SceneError> {
         let s = &self.simulation;
         c.count("simulation.max_cycles", s.max_cycles, 3, 10_000_000)?;
