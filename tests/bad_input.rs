@@ -6,8 +6,9 @@
 //! no panic, exit code 0 or 2, a rejection (2) names the file and the key
 //! or element, and an accepted input writes no non-finite number.
 //!
-//! Case counts are bounded so the suite stays fast; a long campaign:
-//! `PIEZOSTEP_PROPTEST_CASES=2000 cargo test --release --test bad_input`.
+//! Case counts are bounded so the suite stays fast, and the cases are
+//! seeded so it is deterministic; a long campaign:
+//! `PIEZOSTEP_PROPTEST_CASES=2000 PIEZOSTEP_PROPTEST_SEED=7 cargo test --release --test bad_input`.
 
 mod common;
 
@@ -22,14 +23,16 @@ fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// Cases per property: `PIEZOSTEP_PROPTEST_CASES`, else `default`.
+/// Cases per property: `PIEZOSTEP_PROPTEST_CASES`, else `default`. The
+/// generator is seeded (`PIEZOSTEP_PROPTEST_SEED`, else 1), so the suite
+/// runs the same cases every time; a campaign varies the seed.
 fn config(default: u32) -> Config {
-    let cases = std::env::var("PIEZOSTEP_PROPTEST_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(default);
+    let env = |name: &str| std::env::var(name).ok().and_then(|s| s.parse().ok());
     Config {
-        cases,
+        cases: env("PIEZOSTEP_PROPTEST_CASES").map_or(default, |n: u64| n as u32),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(
+            env("PIEZOSTEP_PROPTEST_SEED").unwrap_or(1),
+        ),
         failure_persistence: None,
         ..Config::default()
     }
