@@ -14,12 +14,19 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use piezostep::analysis::{steady_state, Approach};
 use piezostep::experiment::{EngineKind, Experiment};
-use piezostep::job::lab::{predict, Readings};
-use piezostep::job::scene_device;
+use piezostep::job::device;
+use piezostep::job::lab::Readings;
+use piezostep::plan::Plan;
 use piezostep::rom::Device;
 use piezostep::scene::{load_scene, Scene};
 use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
+use piezostep::study::predict::predict;
 use std::path::Path;
+
+/// A validated scene resolved into its plan.
+fn plan_of(scene: &Scene, path: &Path) -> Plan {
+    Plan::resolve(scene, path).expect("scene resolves into a plan")
+}
 
 fn experiment() -> Experiment {
     Experiment::load(
@@ -33,7 +40,7 @@ fn conditions(exp: &Experiment) -> Vec<(Scene, Device)> {
     (0..exp.file.points.len())
         .map(|i| {
             let scene = load_scene(&exp.scene_path, &exp.sets(i)).expect("scene loads");
-            let (device, _) = scene_device(&scene, &exp.scene_path).expect("device builds");
+            let (device, _) = device(&plan_of(&scene, &exp.scene_path)).expect("device builds");
             (scene, device)
         })
         .collect()

@@ -8,13 +8,19 @@ use piezostep::engine::poincare::{engine_maps, MapRequest};
 use piezostep::engine::run_engine;
 use piezostep::engine::EngineSetup;
 use piezostep::job::engine::{engine_setup, run_3d};
-use piezostep::job::{run_rom, scene_device};
+use piezostep::job::{device, run_rom};
+use piezostep::plan::Plan;
 use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 
 /// A shipped scene set up for one driven cycle without settling (the
 /// figure is the cost per step).
+/// A validated scene resolved into its plan.
+fn plan_of(scene: &Scene, path: &Path) -> Plan {
+    Plan::resolve(scene, path).expect("scene resolves into a plan")
+}
+
 fn one_cycle(name: &str) -> (Scene, PathBuf, EngineSetup) {
     one_cycle_with(name, &[])
 }
@@ -25,7 +31,7 @@ fn one_cycle_with(name: &str, overrides: &[&str]) -> (Scene, PathBuf, EngineSetu
     let mut sets = vec!["engine.settle_time=0".to_string(), "engine.cycles=2".into()];
     sets.extend(overrides.iter().map(|s| s.to_string()));
     let scene = load_scene(&path, &sets).unwrap();
-    let mut setup = engine_setup(&scene, &path).unwrap();
+    let mut setup = engine_setup(&plan_of(&scene, &path)).unwrap();
     setup.duration = 1.0 / scene.drive.frequency;
     (scene, path, setup)
 }
@@ -99,7 +105,7 @@ fn print_accuracy(name: &str, label: &str, overrides: &[&str]) {
     let mut sets: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     sets.push("engine.poincare=false".into());
     let scene = load_scene(&path, &sets).unwrap();
-    let report = run_3d(&scene, &path, |_| {}).unwrap();
+    let report = run_3d(&plan_of(&scene, &path), |_| {}).unwrap();
     let err = |k: &str| {
         report
             .summary
@@ -121,7 +127,7 @@ fn engine(c: &mut Criterion) {
     for name in ["tripod.toml", "stage.toml"] {
         let (scene, path, setup) = one_cycle(name);
         let steps = (setup.duration / setup.solver.dt).round();
-        let (device, _) = scene_device(&scene, &path).unwrap();
+        let (device, _) = device(&plan_of(&scene, &path)).unwrap();
         let mut group = c.benchmark_group(format!("one_cycle/{}", name.trim_end_matches(".toml")));
         group.sample_size(10);
         group.throughput(criterion::Throughput::Elements(steps as u64));
@@ -180,9 +186,9 @@ fn poincare(c: &mut Criterion) {
     for name in ["tripod.toml", "stage.toml"] {
         let path = scene_path(name);
         let scene = load_scene(&path, &[]).unwrap();
-        let setup = engine_setup(&scene, &path).unwrap();
-        let (device, _) = scene_device(&scene, &path).unwrap();
-        let rom = run_rom(&scene, &path, |_| {}).unwrap();
+        let setup = engine_setup(&plan_of(&scene, &path)).unwrap();
+        let (device, _) = device(&plan_of(&scene, &path)).unwrap();
+        let rom = run_rom(&plan_of(&scene, &path), |_| {}).unwrap();
         let a = &scene.analysis;
         let period = 1.0 / scene.drive.frequency;
         let request = MapRequest::evenly(period, a.poincare_shifts, rom.region, a.poincare_points);

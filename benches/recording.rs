@@ -5,10 +5,16 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use piezostep::job::engine::run_3d;
+use piezostep::plan::Plan;
 use piezostep::record::rerun_log::{self, layout, Destination};
-use piezostep::scene::load_scene;
+use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
 use std::path::Path;
+
+/// A validated scene resolved into its plan.
+fn plan_of(scene: &Scene, path: &Path) -> Plan {
+    Plan::resolve(scene, path).expect("scene resolves into a plan")
+}
 
 fn recording(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
@@ -25,11 +31,19 @@ fn recording(c: &mut Criterion) {
         let mut group = c.benchmark_group(format!("run/{short}"));
         group.sample_size(10);
         group.bench_function("no_recording", |b| {
-            b.iter(|| black_box(run_3d(&scene, &path, |_| {}).unwrap().run.frames.len()))
+            b.iter(|| {
+                black_box(
+                    run_3d(&plan_of(&scene, &path), |_| {})
+                        .unwrap()
+                        .run
+                        .frames
+                        .len(),
+                )
+            })
         });
         group.bench_function("with_rrd", |b| {
             b.iter(|| {
-                let report = run_3d(&scene, &path, |_| {}).unwrap();
+                let report = run_3d(&plan_of(&scene, &path), |_| {}).unwrap();
                 let rec = rerun_log::open(&dest, short, layout::engine_layout(false))
                     .unwrap()
                     .unwrap();

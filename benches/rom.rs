@@ -7,26 +7,28 @@
 
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, BenchmarkId, Criterion};
-use piezostep::job::{scene_device, stage_params, stepper_params};
+use piezostep::job::device;
+use piezostep::plan::Plan;
 use piezostep::rom::reference::fixed_step;
-use piezostep::rom::stage::stage_system;
-use piezostep::rom::stepper::stepper_system;
 use piezostep::rom::{simulate, FrictionSystem};
-use piezostep::scene::load_scene;
+use piezostep::scene::{load_scene, Scene};
 use std::hint::black_box;
 use std::path::Path;
 
 const CYCLES: usize = 5;
+
+/// A validated scene resolved into its plan.
+fn plan_of(scene: &Scene, path: &Path) -> Plan {
+    Plan::resolve(scene, path).expect("scene resolves into a plan")
+}
 
 fn system(name: &str) -> FrictionSystem {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("scenes")
         .join(name);
     let scene = load_scene(&path, &[]).expect("shipped scene");
-    match name {
-        "stage.toml" => stage_system(&stage_params(&scene).unwrap()),
-        _ => stepper_system(&stepper_params(&scene).unwrap()),
-    }
+    // Model A or B as designed (the same system either way: no imperfections).
+    plan_of(&scene, &path).device.nominal.mechanics.system()
 }
 
 /// The exact event-driven integration of `sys` from rest to `end`.
@@ -75,7 +77,7 @@ fn tip_dynamics(c: &mut Criterion) {
             .join("scenes")
             .join(voltage);
         let scene = load_scene(&path, &[]).expect("shipped scene");
-        let (device, _) = scene_device(&scene, &path).expect("device builds");
+        let (device, _) = device(&plan_of(&scene, &path)).expect("device builds");
         let sys = device.system().clone();
         let end = CYCLES as f64 * sys.period();
         let mut group = c.benchmark_group(format!(

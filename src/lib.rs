@@ -1,10 +1,11 @@
 //! # piezostep
 //!
 //! A simulator for piezoelectric stick-slip steppers. Data flows one way:
-//! scene ([`scene`]) → device ([`rom`] for the 1-D models; [`model`] +
+//! scene ([`scene`]) → plans ([`plan`], the one junction: nothing below it
+//! sees a scene) → device ([`rom`] for the 1-D models; [`model`] +
 //! [`engine`] for the 3-D one) → analysis ([`analysis`]) → records
-//! ([`record`]); [`job`] wires them for each command. The command-line front
-//! end ([`cli`]) holds no physics.
+//! ([`record`]); [`job`] wires them for each command, on a plan. The
+//! command-line front end ([`cli`]) holds no physics.
 //!
 //! - [`waveform`]: the C³ 5th-order drive signal (MODEL §2);
 //! - [`poly`]: polynomials and exact root isolation used for event detection;
@@ -13,6 +14,8 @@
 //! - [`analysis`]: steady state, Poincaré maps, contraction, settling,
 //!   sticking sets, sensitivity (MODEL §5);
 //! - [`scene`]: TOML scene files, `--set` overrides and validation;
+//! - [`plan`]: a scene resolved once into typed plans (device as designed
+//!   and as built, drive, inputs, engine setup, analysis settings);
 //! - [`model`]: URDF → checked device description (urdf-rs);
 //! - [`engine`]: the Rapier world, contact hooks, stick/slip, step loop;
 //! - [`job`]: the reduced-order and 3-D jobs and their comparison;
@@ -27,6 +30,7 @@ pub mod instrument;
 pub mod job;
 pub mod model;
 pub mod piezo;
+pub mod plan;
 pub mod poly;
 pub mod record;
 pub mod rom;

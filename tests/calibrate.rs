@@ -7,8 +7,9 @@ mod common;
 
 use common::{piezostep, scene_path};
 use piezostep::experiment::{EngineKind, Experiment};
-use piezostep::job::lab::{predict, Readings};
+use piezostep::job::lab::Readings;
 use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
+use piezostep::study::predict::predict;
 use std::path::Path;
 
 /// A kinematic tripod seen through an exact camera, at three amplitudes,

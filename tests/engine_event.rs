@@ -4,6 +4,7 @@
 //! stepped onto.
 
 mod common;
+use common::plan_of;
 
 use common::{close, scene, scene_path, steady};
 use piezostep::job::engine::{run_3d, EngineReport};
@@ -22,7 +23,7 @@ const STAGE_EVENTS: [&str; 3] = [
 ];
 
 fn run(name: &str, sets: &[&str]) -> EngineReport {
-    run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("engine runs")
+    run_3d(&plan_of(&scene(name, sets), &scene_path(name)), |_| {}).expect("engine runs")
 }
 
 /// Times within the cycle (s, in [0, T)) at which the ROM's steady cycle

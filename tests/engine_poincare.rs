@@ -4,13 +4,14 @@
 //! sample by sample.
 
 mod common;
+use common::plan_of;
 
 use common::{close, scene, scene_path};
 use piezostep::job::engine::{run_3d, EngineReport};
 use piezostep::rom::GRAVITY;
 
 fn run(name: &str, sets: &[&str]) -> EngineReport {
-    run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("engine runs")
+    run_3d(&plan_of(&scene(name, sets), &scene_path(name)), |_| {}).expect("engine runs")
 }
 
 /// Every sample of the engine's maps against the ROM's at the same X and

@@ -1,9 +1,9 @@
 //! The 3-D two-stack stage against model B, the groove's wedge, and wear.
 
 mod common;
+use common::{drive_waveform, plan_of};
 
 use common::{scene, scene_path};
-use piezostep::job::drive_waveform;
 use piezostep::job::engine::run_3d;
 use piezostep::rom::GRAVITY;
 
@@ -14,14 +14,18 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     // dt = 1e-6 (2000 steps per period) measured: −0.5 % (φ = 0), −0.4 %
     // (φ = 1/2), oscillation ratio 0.5 %.
     let single = run_3d(
-        &scene("stage.toml", &["drive.phase=0", "engine.cycles=20"]),
-        &scene_path("stage.toml"),
+        &plan_of(
+            &scene("stage.toml", &["drive.phase=0", "engine.cycles=20"]),
+            &scene_path("stage.toml"),
+        ),
         |_| {},
     )
     .unwrap();
     let dual = run_3d(
-        &scene("stage.toml", &["engine.cycles=20"]),
-        &scene_path("stage.toml"),
+        &plan_of(
+            &scene("stage.toml", &["engine.cycles=20"]),
+            &scene_path("stage.toml"),
+        ),
         |_| {},
     )
     .unwrap();
@@ -36,7 +40,7 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     // Dual mode: model B's oscillation is rounding (< 1e-9 of the peak tip
     // speed), so no relative error is reported against it.
     let rom = dual.summary.rom.as_ref().unwrap();
-    let drive = drive_waveform(&scene("stage.toml", &[])).unwrap();
+    let drive = drive_waveform(&scene("stage.toml", &[]));
     assert!(rom.p2p_velocity < 1e-9 * drive.peak_velocity());
     assert!(!dual.summary.relative_error.contains_key("p2p_velocity"));
     assert!(!dual.summary.relative_error.contains_key("p2p_position"));
@@ -55,7 +59,7 @@ fn groove_contact_angle_sets_the_wedge_factor() {
             "stage.toml",
             &["engine.cycles=4", &format!("stage.contact_angle={gamma}")],
         );
-        let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+        let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
         let expect = 0.006 * GRAVITY / (4.0 * f64::sin(gamma));
         let spheres: Vec<f64> = r
             .summary
@@ -83,8 +87,8 @@ fn worn_actuator_pulls_the_stage_toward_its_tip_velocity() {
     // load transfer, tested below, biases it by which actuator is worn.)
     let sets = ["engine.cycles=20", "engine.friction_scale=[1.0, 1.5]"];
     let sc = scene("stage.toml", &sets);
-    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
-    let drive = drive_waveform(&sc).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
+    let drive = drive_waveform(&sc);
     let (tip1, tip2) = (drive, drive.with_phase(sc.drive.phase));
     let per = (1.0 / sc.drive.frequency / r.run.dt).round() as usize;
     let recs = &r.run.records[r.run.records.len() - per..];
@@ -121,7 +125,7 @@ fn pitch_load_transfer_follows_the_moment_balance() {
         "stage.toml",
         &["drive.phase=0", "engine.cycles=6", "engine.log_every=1"],
     );
-    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
     let run = &r.run;
     let gamma = sc.stage.contact_angle;
     let start = run.frames.len() / 3;
@@ -178,7 +182,7 @@ fn worn_down_spheres_tip_the_stage_by_the_groove_geometry() {
         "stage.toml",
         &["engine.cycles=4", "engine.radius_scale=[1.0, 0.9]"],
     );
-    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
     let gamma = sc.stage.contact_angle;
     let expect = -(0.1e-3 / (12e-3 * gamma.sin())).atan();
     let about_x = r.summary.effects.roll;
@@ -199,7 +203,7 @@ fn preload_springs_set_each_actuators_normal_load() {
         "stage.toml",
         &["engine.cycles=4", "stage.preload=[0.05, 0.03]"],
     );
-    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
     let s = sc.stage.contact_angle.sin();
     for c in &r.summary.contacts {
         let p = if c.actuator == "stack_1_extension" {
@@ -224,7 +228,7 @@ fn sphere_loads(sets: &[&str]) -> (Vec<f64>, piezostep::engine::StepRecord) {
     let mut all = vec!["engine.cycles=4"];
     all.extend_from_slice(sets);
     let sc = scene("stage.toml", &all);
-    let r = run_3d(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
     let c = &r.summary.contacts;
     assert_eq!(c.len(), 4, "{c:?}");
     let loads = [
@@ -301,7 +305,7 @@ fn sphere_height_errors_move_the_stage_not_its_stack_loads() {
 #[test]
 fn sphere_height_list_must_name_every_tip_sphere() {
     let sc = scene("stage.toml", &["imperfections.sphere_height=[1e-5, 0.0]"]);
-    let Err(err) = run_3d(&sc, &scene_path("stage.toml"), |_| {}) else {
+    let Err(err) = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}) else {
         panic!("a 2-entry sphere_height on a 4-sphere stage was accepted")
     };
     let err = err.to_string();

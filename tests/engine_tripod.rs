@@ -1,6 +1,7 @@
 //! The 3-D tripod (Rapier + contact hooks) against model A and statics.
 
 mod common;
+use common::plan_of;
 
 use common::{scene, scene_path};
 use piezostep::engine::build::build_world;
@@ -17,7 +18,7 @@ fn tripod_matches_model_a_at_three_amplitudes() {
     for amp in ["150e-6", "200e-6", "250e-6"] {
         let set = format!("drive.amplitude={amp}");
         let sc = scene("tripod.toml", &[&set]);
-        let r = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+        let r = run_3d(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
         let e = &r.summary.relative_error;
         assert!(
             e["mean_velocity"].abs() < 0.01,
@@ -40,7 +41,7 @@ fn level_tripod_shares_its_weight_equally_and_barely_sinks() {
     // N = M_t g / 3 per leg (MODEL §1A). Sinking: contact springs at 3 kHz
     // give g/ω² = 0.028 µm; well below 1 µm (the stroke is 200 µm).
     let sc = scene("tripod.toml", &["engine.cycles=2", "drive.amplitude=1e-12"]);
-    let r = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let r = run_3d(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
     let weight = 0.0276 * GRAVITY;
     assert_eq!(r.summary.contacts.len(), 3);
     for c in &r.summary.contacts {
@@ -73,7 +74,7 @@ fn off_centre_payload_loads_the_legs_as_statics_says() {
             "engine.payload_offset=[0.010, 0.005, 0.0]",
         ],
     );
-    let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+    let setup = engine_setup(&plan_of(&sc, &scene_path("tripod.toml"))).unwrap();
     let world = build_world(&setup).unwrap();
     let run = run_engine(&setup, 1, |_| {}).unwrap();
     let last = &run.frames.last().unwrap().contacts;
@@ -123,7 +124,7 @@ fn below_the_static_angle_it_holds_above_it_slides_at_the_kinetic_rate() {
                 &format!("engine.cycles={cycles}"),
             ],
         );
-        let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+        let setup = engine_setup(&plan_of(&sc, &scene_path("tripod.toml"))).unwrap();
         let run = run_engine(&setup, 100, |_| {}).unwrap();
         let first = run.records[0];
         let last = run.records[run.records.len() - 1];
@@ -170,8 +171,8 @@ fn below_the_static_angle_it_holds_above_it_slides_at_the_kinetic_rate() {
 #[test]
 fn engine_runs_are_bit_identical() {
     let sc = scene("tripod.toml", &["engine.cycles=3"]);
-    let a = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
-    let b = run_3d(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let a = run_3d(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
+    let b = run_3d(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
     assert!(a.run.records == b.run.records);
 }
 
@@ -193,7 +194,7 @@ fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
             "engine.min_dt=0",
         ],
     );
-    let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+    let setup = engine_setup(&plan_of(&sc, &scene_path("tripod.toml"))).unwrap();
     let run = run_engine(&setup, 1, |_| {}).unwrap();
     let mass = 0.0276;
     let mut checked = 0;
@@ -237,8 +238,10 @@ fn a_run_too_short_to_settle_is_flagged_not_steady() {
     let path = scene_path("tripod.toml");
     let fast = ["drive.amplitude=250e-6", "drive.frequency=140"];
     let short = run_3d(
-        &scene("tripod.toml", &[fast[0], fast[1], "engine.cycles=10"]),
-        &path,
+        &plan_of(
+            &scene("tripod.toml", &[fast[0], fast[1], "engine.cycles=10"]),
+            &path,
+        ),
         |_| {},
     )
     .unwrap()
@@ -249,7 +252,7 @@ fn a_run_too_short_to_settle_is_flagged_not_steady() {
         "{:?}",
         short.relative_error
     );
-    let long = run_3d(&scene("tripod.toml", &fast), &path, |_| {})
+    let long = run_3d(&plan_of(&scene("tripod.toml", &fast), &path), |_| {})
         .unwrap()
         .summary;
     assert!(long.steady);

@@ -2,13 +2,14 @@
 //! against model A with tip dynamics, and the stage in dual and single mode.
 
 mod common;
+use common::plan_of;
 
 use common::{scene, scene_path};
 use piezostep::job::engine::run_3d;
 use piezostep::job::modes::run_modes;
 
 fn run(name: &str, sets: &[&str]) -> piezostep::job::engine::EngineReport {
-    run_3d(&scene(name, sets), &scene_path(name), |_| {}).expect("3-D run")
+    run_3d(&plan_of(&scene(name, sets), &scene_path(name)), |_| {}).expect("3-D run")
 }
 
 #[test]
@@ -86,7 +87,9 @@ fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
     // together: its p2p is set by friction, within 1 % of the kinematic 3-D
     // value (2.49 mm/s) and of model B with stack dynamics (0.14 %).
     let path = scene_path("stage_voltage.toml");
-    let m = run_modes(&scene("stage_voltage.toml", &[]), &path, |_| {}).unwrap();
+    let sc = scene("stage_voltage.toml", &[]);
+    let single = piezostep::plan::Plan::single_mode(&sc, &path).unwrap();
+    let m = run_modes(&plan_of(&sc, &path), &single, |_| {}).unwrap();
     let s = &m.summary;
     assert!(s.p2p_ratio < 0.02, "ratio {}", s.p2p_ratio);
     let rom_ratio = s.rom_p2p_ratio.unwrap();

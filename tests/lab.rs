@@ -6,8 +6,9 @@ mod common;
 
 use common::{piezostep, scene};
 use piezostep::experiment::{EngineKind, Experiment};
-use piezostep::job::lab::{predict, Readings};
+use piezostep::job::lab::Readings;
 use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
+use piezostep::study::predict::predict;
 use std::path::Path;
 
 fn experiment(name: &str) -> Experiment {
@@ -107,7 +108,8 @@ fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
     // (plus the 500 Hz dynamics, +1.5 %), so the played input is clipped.
     let s = scene("lab/stage_rig.toml", &[]);
     let path = common::scene_path("lab/stage_rig.toml");
-    let plan = piezostep::job::voltage::plan_inputs(&s, &path, s.stage.input).unwrap();
+    let scene_plan = common::plan_of(&s, &path);
+    let plan = piezostep::job::voltage::plan_inputs(&scene_plan, scene_plan.inputs.method).unwrap();
     for input in &plan.inputs {
         let piezostep::rom::tip::VoltageInput::Sampled(v) = input else {
             panic!("sampled")
@@ -136,7 +138,7 @@ fn the_lab_pipeline_asks_the_stacks_for_more_than_the_amplifier_gives() {
     }
     // The rig as published clips at ±20 V, and the stroke's top needs more.
     assert_eq!(s.imperfections.amplifier_limit, Some([-20.0, 20.0]));
-    let played = piezostep::job::actual_inputs(&s, &plan.inputs);
+    let played = piezostep::job::actual_inputs(&scene_plan.device.built.playback, &plan.inputs);
     for (designed, clipped) in plan.inputs.iter().zip(&played) {
         let (
             piezostep::rom::tip::VoltageInput::Sampled(d),
@@ -176,7 +178,9 @@ fn the_clipped_stage_with_mu_s_equal_to_mu_k_is_the_limit_of_mu_s_above_it() {
                     &format!("friction.mu_s={mu_s}"),
                 ],
             );
-            piezostep::job::steady_measured(&s, &path).unwrap().0
+            piezostep::job::steady_measured(&common::plan_of(&s, &path))
+                .unwrap()
+                .0
         };
         let (equal, above) = (run("0.2"), run("0.20002"));
         let scale = above.p2p_velocity;
@@ -200,7 +204,9 @@ fn a_phase_error_is_the_same_as_the_phase_it_adds_up_to() {
     let path = common::scene_path("stage.toml");
     let run = |sets: &[&str]| {
         let s = scene("stage.toml", sets);
-        piezostep::job::steady_measured(&s, &path).unwrap().0
+        piezostep::job::steady_measured(&common::plan_of(&s, &path))
+            .unwrap()
+            .0
     };
     let with_error = run(&["imperfections.phase_error=0.04"]);
     let shifted = run(&["drive.phase=0.54"]);
@@ -215,13 +221,11 @@ fn a_phase_error_is_the_same_as_the_phase_it_adds_up_to() {
 fn a_stack_gain_mismatch_reaches_the_plant_and_not_the_design() {
     // The feedforward is designed for the nominal stacks; a plant with a
     // 10 % weaker stack 2 is driven by the same voltages and moves less.
-    let path = common::scene_path("stage_voltage.toml");
-    let nominal = scene("stage_voltage.toml", &[]);
-    let weak = scene("stage_voltage.toml", &["imperfections.gain=[1.0, 0.9]"]);
-    let plan_n =
-        piezostep::job::voltage::plan_inputs(&nominal, &path, nominal.stage.input).unwrap();
-    let plan_w = piezostep::job::voltage::plan_inputs(&weak, &path, weak.stage.input).unwrap();
-    let volts = |p: &piezostep::job::voltage::ScenePlan| match &p.inputs[1] {
+    let nominal = common::plan("stage_voltage.toml", &[]);
+    let weak = common::plan("stage_voltage.toml", &["imperfections.gain=[1.0, 0.9]"]);
+    let plan_n = piezostep::job::voltage::plan_inputs(&nominal, nominal.inputs.method).unwrap();
+    let plan_w = piezostep::job::voltage::plan_inputs(&weak, weak.inputs.method).unwrap();
+    let volts = |p: &piezostep::job::voltage::InputSet| match &p.inputs[1] {
         piezostep::rom::tip::VoltageInput::Sampled(s) => s.values.clone(),
         _ => panic!("sampled"),
     };
@@ -230,10 +234,11 @@ fn a_stack_gain_mismatch_reaches_the_plant_and_not_the_design() {
         volts(&plan_w),
         "the design must not see the mismatch"
     );
-    let plant = piezostep::job::actual_plant(&weak);
-    let k = piezostep::job::voltage::stack_model(&plant, 1);
-    let k0 = piezostep::job::voltage::stack_model(&nominal, 1);
+    let k = weak.device.built.tip_model(1);
+    let k0 = nominal.device.built.tip_model(1);
     assert!((k.voltage_gain / k0.voltage_gain - 0.9).abs() < 1e-12);
+    // The design model of the weak plant is the nominal one.
+    assert_eq!(weak.device.nominal.tip_model(1), k0);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! malformed or inconsistent files.
 
 mod common;
+use common::plan_of;
 
 use piezostep::model::{load_urdf, parse_urdf, JointKind};
 use std::path::{Path, PathBuf};
@@ -130,7 +131,7 @@ fn scenes_referring_to_missing_joints_or_files_fail_clearly() {
         "tripod.toml",
         &["engine.actuators=[\"tip_1_deflection\", \"tip_9_deflection\", \"tip_3_deflection\"]"],
     );
-    let setup = engine_setup(&sc, &scene_path("tripod.toml")).unwrap();
+    let setup = engine_setup(&plan_of(&sc, &scene_path("tripod.toml"))).unwrap();
     let err = build_world(&setup)
         .err()
         .expect("unknown joint")
@@ -140,7 +141,7 @@ fn scenes_referring_to_missing_joints_or_files_fail_clearly() {
         "{err}"
     );
     let sc = scene("tripod.toml", &["engine.model=\"../models/none.urdf\""]);
-    let err = engine_setup(&sc, &scene_path("tripod.toml"))
+    let err = engine_setup(&plan_of(&sc, &scene_path("tripod.toml")))
         .err()
         .map(|e| e.to_string())
         .expect("missing file");

@@ -5,6 +5,7 @@
 //! or the steady cycle of the prescribed-tip model with its friction.
 
 mod common;
+use common::plan_of;
 
 use common::{piezostep, scene, scene_path};
 use piezostep::job::run_rom;
@@ -13,7 +14,7 @@ use piezostep::scene::InputName;
 
 fn tracking(name: &str, sets: &[&str], input: InputName) -> (Vec<f64>, Vec<f64>) {
     let sc = scene(name, sets);
-    let (_, s) = feedforward_job(&sc, &scene_path(name), input).expect("feedforward");
+    let (_, s) = feedforward_job(&plan_of(&sc, &scene_path(name)), input).expect("feedforward");
     (s.tracking_unloaded, s.tracking_loaded)
 }
 
@@ -113,14 +114,14 @@ fn optimal_inverse_from_a_measured_response_matches_the_model_design() {
     let dir = tempfile::tempdir().unwrap();
     let sc = scene("stage_voltage.toml", &[]);
     let path = scene_path("stage_voltage.toml");
-    let plant = actuator_plant(&sc, &path).unwrap();
+    let plant = actuator_plant(&plan_of(&sc, &path).device.nominal.actuators).unwrap();
     let frf = dir.path().join("frf.csv");
     model_frf(&plant, 24_600.0, 4001).write(&frf).unwrap();
-    let (model, _) = feedforward_job(&sc, &path, InputName::Optimal).unwrap();
+    let (model, _) = feedforward_job(&plan_of(&sc, &path), InputName::Optimal).unwrap();
     let sets = [format!("voltage.frf=\"{}\"", frf.display())];
     let sets: Vec<&str> = sets.iter().map(|s| s.as_str()).collect();
     let measured_scene = scene("stage_voltage.toml", &sets);
-    let (data, s) = feedforward_job(&measured_scene, &path, InputName::Optimal).unwrap();
+    let (data, s) = feedforward_job(&plan_of(&measured_scene, &path), InputName::Optimal).unwrap();
     assert!(s.coupling.starts_with("measured"));
     let peak = model[0].range().1;
     for (a, b) in model.iter().zip(&data) {
@@ -164,8 +165,8 @@ fn feedforward_csv_plays_back_bit_identically_and_limits_are_reported() {
         &["simulation.max_cycles=60", "tripod.input=file", &file],
     );
     let path = scene_path("tripod_voltage.toml");
-    let a = run_rom(&computed, &path, |_| {}).unwrap();
-    let b = run_rom(&played, &path, |_| {}).unwrap();
+    let a = run_rom(&plan_of(&computed, &path), |_| {}).unwrap();
+    let b = run_rom(&plan_of(&played, &path), |_| {}).unwrap();
     assert_eq!(
         a.metrics.mean_velocity.to_bits(),
         b.metrics.mean_velocity.to_bits()

@@ -2,6 +2,7 @@
 //! sticking sets, sensitivity.
 
 mod common;
+use common::plan_of;
 
 use common::{scene, scene_path, steady};
 use piezostep::analysis::steady::cycle_distance;
@@ -20,7 +21,7 @@ fn fixed_points_equal_the_simulated_steady_state_at_every_offset() {
         ("tripod.toml", vec!["drive.frequency=60"]),
     ] {
         let sc = scene(name, &sets);
-        let report = run_rom(&sc, &scene_path(name), |_| {}).unwrap();
+        let report = run_rom(&plan_of(&sc, &scene_path(name)), |_| {}).unwrap();
         let (lo, hi) = report.device.system().tip_velocity_range();
         for map in &report.maps {
             let v = report.steady.velocity(map.offset);
@@ -38,7 +39,7 @@ fn fixed_points_equal_the_simulated_steady_state_at_every_offset() {
 fn shipped_scenes_are_contractive() {
     for name in ["tripod.toml", "stage.toml"] {
         let sc = scene(name, &[]);
-        let r = run_rom(&sc, &scene_path(name), |_| {}).unwrap();
+        let r = run_rom(&plan_of(&sc, &scene_path(name)), |_| {}).unwrap();
         assert_eq!(r.maps.len(), 10);
         assert!(
             r.contraction() < 1.0 && r.contraction_worst() < 1.0,
@@ -64,7 +65,7 @@ fn a_map_that_always_ends_in_a_stick_is_constant() {
     // At 30 Hz every initial velocity ends the period stuck to the tip, so
     // P[X] = ẏ_tip(T) for all X: γ = 0 (MODEL §5's finite-time settling).
     let sc = scene("tripod.toml", &["drive.frequency=30"]);
-    let r = run_rom(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
     assert_eq!(r.contraction(), 0.0);
     for (_, p) in &r.maps[0].points {
         assert!((p - r.maps[0].fixed_point).abs() < 1e-15);
@@ -74,7 +75,7 @@ fn a_map_that_always_ends_in_a_stick_is_constant() {
 #[test]
 fn settling_counts_cycles_to_two_percent_of_the_first_distance() {
     let sc = scene("tripod.toml", &[]);
-    let r = run_rom(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
     let s = &r.steady;
     let d = |k: usize| {
         cycle_distance(
@@ -138,7 +139,7 @@ fn sensitivity_of_the_kinematic_tripod() {
     // With prescribed tips every force scales with M_t (friction μ M g,
     // inertia M a), so the mass drops out: e_ss = 0 exactly. μ_k does matter.
     let sc = scene("tripod.toml", &[]);
-    let r = run_rom(&sc, &scene_path("tripod.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("tripod.toml")), |_| {}).unwrap();
     let mass: Vec<_> = r
         .sensitivity
         .iter()
@@ -161,7 +162,7 @@ fn dual_mode_velocity_is_insensitive_to_mass_and_friction() {
     // At φ = 1/2 the steady velocity is the tip velocity's median (MODEL §4),
     // which depends on neither M nor μ_k, as long as it is reached.
     let sc = scene("stage.toml", &[]);
-    let r = run_rom(&sc, &scene_path("stage.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
     assert_eq!(r.sensitivity.len(), 4);
     for e in &r.sensitivity {
         assert!(e.e_ss.abs() < 1e-4, "{} {:+}: {}", e.key, e.change, e.e_ss);

@@ -3,16 +3,17 @@
 //! is the decay the run from rest shows.
 
 mod common;
+use common::plan_of;
+use piezostep::job::device;
 
 use piezostep::analysis::steady::cycle_distance;
 use piezostep::analysis::{cycle_metrics, steady_state, Approach, SteadyState};
-use piezostep::job::scene_device;
 use piezostep::rom::Device;
 
 fn both(amplitude: f64) -> (Device, SteadyState, SteadyState, f64) {
     let set = format!("drive.amplitude={amplitude}");
     let sc = common::scene("lab/tripod_rig.toml", &[&set]);
-    let (device, _) = scene_device(&sc, &common::scene_path("lab/tripod_rig.toml")).unwrap();
+    let (device, _) = device(&plan_of(&sc, &common::scene_path("lab/tripod_rig.toml"))).unwrap();
     let sim = &sc.simulation;
     let run = |a| {
         steady_state(

@@ -1,9 +1,9 @@
 //! Reduced-order model B (two-actuator stage, MODEL §4) against the physics.
 
 mod common;
+use common::stage_params;
 
 use common::{close, mean_velocity_exact_and_fixed_step, scene, steady};
-use piezostep::job::stage_params;
 use piezostep::rom::stage::{
     half_period_velocity, stage_system, time_fraction_above, wedge_factor,
 };
@@ -21,7 +21,7 @@ fn half_period_phase_gives_the_constant_median_velocity() {
     let slack = 2e-9 * (hi - lo);
     let (_, _, single) = steady("stage.toml", &["drive.phase=0"]);
     let sc = scene("stage.toml", &[]);
-    let tip = stage_system(&stage_params(&sc).unwrap()).contacts[0].tip;
+    let tip = stage_system(&stage_params(&sc)).contacts[0].tip;
     let median = half_period_velocity(&tip);
     assert!((time_fraction_above(&tip, median) - 0.5).abs() < 1e-12);
     assert!(
@@ -98,7 +98,7 @@ fn the_wedge_multiplies_the_available_friction_by_one_over_sin_gamma() {
             "stage.toml",
             &["drive.phase=0", &format!("stage.contact_angle={gamma}")],
         );
-        let sys = stage_system(&stage_params(&sc).unwrap());
+        let sys = stage_system(&stage_params(&sc));
         let available: f64 = sys.contacts.iter().map(|c| c.mu_k * c.normal_load).sum();
         let expect = 0.2 * sc.stage.mass * GRAVITY / gamma.sin();
         assert!(close(available, expect, 1e-12));
@@ -128,13 +128,14 @@ fn uphill_stage_slows_to_the_gravity_friction_balance() {
     // |v̄ − v_bal| ≤ p2p (MODEL §4 with tilt).
     let (_, _, flat) = steady("stage.toml", &[]);
     let sc = scene("stage.toml", &[]);
-    let sys0 = stage_system(&stage_params(&sc).unwrap());
+    let sys0 = stage_system(&stage_params(&sc));
     let tip = sys0.contacts[0].tip;
     for tilt in [0.002, 0.005, -0.005] {
         let (_, _, m) = steady("stage.toml", &[&format!("track.tilt={tilt}")]);
-        let sys = stage_system(
-            &stage_params(&scene("stage.toml", &[&format!("track.tilt={tilt}")])).unwrap(),
-        );
+        let sys = stage_system(&stage_params(&scene(
+            "stage.toml",
+            &[&format!("track.tilt={tilt}")],
+        )));
         let n = sys.contacts[0].normal_load;
         let target = 0.5 + sc.stage.mass * GRAVITY * f64::sin(tilt) / (4.0 * 0.2 * n);
         let (mut lo, mut hi) = tip.range_of_derivative(1);
@@ -200,7 +201,7 @@ fn event_driven_agrees_with_fixed_step_at_dt_1e_7() {
     ];
     for sets in cases {
         let sc = scene("stage.toml", &sets);
-        let sys = stage_system(&stage_params(&sc).unwrap());
+        let sys = stage_system(&stage_params(&sc));
         let (exact, v_ref) = mean_velocity_exact_and_fixed_step(&sys, 40, 1e-7);
         assert!(
             close(v_ref, exact, 1e-3),

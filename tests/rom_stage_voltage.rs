@@ -5,6 +5,7 @@
 //! sensitivity study with these inputs.
 
 mod common;
+use common::plan_of;
 
 use common::{scene, scene_path, steady};
 use piezostep::job::run_rom;
@@ -134,7 +135,7 @@ fn the_sensitivity_study_runs_with_the_stack_inputs_held() {
     // e_ss by well under 1 %; a 5 % error in ω₁ mis-inverts stack 1 and
     // shows up more strongly than the friction coefficient does.
     let sc = scene("stage_voltage.toml", &[]);
-    let r = run_rom(&sc, &scene_path("stage_voltage.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("stage_voltage.toml")), |_| {}).unwrap();
     let keys: Vec<&str> = r.sensitivity.iter().map(|e| e.key.as_str()).collect();
     for key in [
         "stage.stack.omega[0]",

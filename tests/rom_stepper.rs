@@ -3,9 +3,9 @@
 //! friction, tilt, and the fixed-step cross-check.
 
 mod common;
+use common::stepper_params;
 
 use common::{close, mean_velocity_exact_and_fixed_step, scene, steady};
-use piezostep::job::stepper_params;
 use piezostep::rom::stepper::{stepper_system, velocity_oscillation_bound};
 use piezostep::rom::{simulate, Motion, GRAVITY};
 
@@ -156,7 +156,7 @@ fn event_driven_agrees_with_fixed_step_at_dt_1e_7() {
         vec!["drive.amplitude=120e-6", "track.tilt=0.05"],
     ] {
         let sc = scene("tripod.toml", &sets);
-        let sys = stepper_system(&stepper_params(&sc).unwrap());
+        let sys = stepper_system(&stepper_params(&sc));
         let (exact, v_ref) = mean_velocity_exact_and_fixed_step(&sys, 30, 1e-7);
         assert!(
             close(v_ref, exact, 1e-3),
@@ -177,7 +177,7 @@ fn tilt_below_the_static_angle_holds_and_above_slides_at_the_kinetic_rate() {
             "tripod.toml",
             &["drive.amplitude=1e-12", &format!("track.tilt={tilt}")],
         );
-        let sys = stepper_system(&stepper_params(&sc).unwrap());
+        let sys = stepper_system(&stepper_params(&sc));
         let tr = simulate(&sys, 0.0, 1.0, 0.0).unwrap();
         let end = tr.state(1.0);
         if moving {

@@ -2,6 +2,7 @@
 //! against the prescribed-tip model, and the feedforward inputs.
 
 mod common;
+use common::plan_of;
 
 use common::{scene, scene_path, steady};
 use piezostep::job::run_rom;
@@ -80,7 +81,7 @@ fn friction_feedforward_reduces_tracking_error_of_the_loaded_leg() {
 #[test]
 fn sensitivity_study_runs_with_the_input_held_fixed() {
     let sc = scene("tripod_voltage.toml", &[]);
-    let r = run_rom(&sc, &scene_path("tripod_voltage.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("tripod_voltage.toml")), |_| {}).unwrap();
     let keys: Vec<&str> = r.sensitivity.iter().map(|e| e.key.as_str()).collect();
     assert_eq!(
         keys,
@@ -120,7 +121,7 @@ fn decoupled_leg_makes_the_mass_drop_out_again() {
             "analysis.sensitivity_keys=[\"tripod.total_mass\"]",
         ],
     );
-    let r = run_rom(&sc, &scene_path("tripod_voltage.toml"), |_| {}).unwrap();
+    let r = run_rom(&plan_of(&sc, &scene_path("tripod_voltage.toml")), |_| {}).unwrap();
     for e in &r.sensitivity {
         assert!(e.e_ss.abs() < 1e-4, "{e:?}");
     }
@@ -137,7 +138,11 @@ fn shipped_sensitivity_study_runs_with_dac_inputs_and_omega_dominates() {
     for input in ["inverse+friction", "optimal"] {
         let set = format!("tripod.input={input}");
         let sc = scene("studies/sensitivity.toml", &[&set]);
-        let r = run_rom(&sc, &scene_path("studies/sensitivity.toml"), |_| {}).unwrap();
+        let r = run_rom(
+            &plan_of(&sc, &scene_path("studies/sensitivity.toml")),
+            |_| {},
+        )
+        .unwrap();
         assert_eq!(r.sensitivity.len(), 8, "{input}");
         let worst = |key: &str| common::worst_e_ss(&r, key);
         assert!(r.sensitivity.iter().all(|e| e.e_ss.is_finite()));

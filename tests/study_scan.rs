@@ -2,6 +2,8 @@
 //! within the bounds the reduced-order model's contraction sets.
 
 mod common;
+use common::plan_of;
+use piezostep::plan::Plan;
 
 use common::{scene, scene_path};
 use piezostep::job::{run_rom, run_scan};
@@ -9,10 +11,14 @@ use piezostep::job::{run_rom, run_scan};
 #[test]
 fn scan_reverses_at_the_turning_points_and_settles_within_the_contraction_bound() {
     let sc = scene("studies/scanning.toml", &[]);
-    let scan = run_scan(&sc, &scene_path("studies/scanning.toml")).unwrap();
+    let scan = run_scan(
+        &plan_of(&sc, &scene_path("studies/scanning.toml")),
+        &Plan::reversed(&sc, &scene_path("studies/scanning.toml")).unwrap(),
+    )
+    .unwrap();
     let y_trans = sc.scan.as_ref().unwrap().y_trans;
     assert_eq!(scan.legs.len(), 5);
-    let rom = run_rom(&sc, &scene_path("studies/scanning.toml"), |_| {}).unwrap();
+    let rom = run_rom(&plan_of(&sc, &scene_path("studies/scanning.toml")), |_| {}).unwrap();
     let kappa_est = rom.settling_estimate.unwrap();
     let period = 1.0 / sc.drive.frequency;
     let v_max = scan.samples.iter().map(|s| s[2].abs()).fold(0.0, f64::max);
@@ -72,7 +78,7 @@ fn voltage_driven_legs_carry_their_state_through_cycles_and_reversals() {
     // 1e-8 of the peak tip speed asserted).
     let path = scene_path("tripod_voltage.toml");
     let sc = scene("tripod_voltage.toml", &[]);
-    let (device, _) = piezostep::job::scene_device(&sc, &path).unwrap();
+    let (device, _) = piezostep::job::device(&plan_of(&sc, &path)).unwrap();
     let period = device.period();
     let whole = device.simulate(0.0, 2.0 * period, 0.0, None).unwrap();
     let first = device.simulate(0.0, period, 0.0, None).unwrap();
@@ -95,7 +101,7 @@ fn voltage_driven_legs_carry_their_state_through_cycles_and_reversals() {
     // The scan with voltage-driven legs reverses exactly at ±y_trans.
     let sets = ["scan.y_trans=1e-3", "scan.legs=3"];
     let sc = scene("tripod_voltage.toml", &sets);
-    let scan = run_scan(&sc, &path).unwrap();
+    let scan = run_scan(&plan_of(&sc, &path), &Plan::reversed(&sc, &path).unwrap()).unwrap();
     assert_eq!(scan.legs.len(), 3);
     for leg in &scan.legs[1..] {
         assert!(

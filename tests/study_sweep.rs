@@ -2,6 +2,7 @@
 //! and the dual-mode phase minimum.
 
 mod common;
+use common::plan_of;
 
 use common::{piezostep, scene, scene_path};
 use piezostep::job::engine::run_3d;
@@ -71,7 +72,7 @@ fn grid_rows_equal_single_runs_of_the_same_points() {
             ],
         );
         let single = Summary::new(
-            &run_rom(&sc, &scene_path("stage.toml"), |_| {}).unwrap(),
+            &run_rom(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap(),
             "",
             "",
         )
@@ -120,7 +121,7 @@ fn both_engines_rows_equal_single_3d_runs() {
             "tripod.toml",
             &["engine.cycles=3", &format!("drive.frequency={f}")],
         );
-        let single = run_3d(&sc, &scene_path("tripod.toml"), |_| {})
+        let single = run_3d(&plan_of(&sc, &scene_path("tripod.toml")), |_| {})
             .unwrap()
             .summary;
         let cell = |name: String| r[column(&header, &name)].clone();

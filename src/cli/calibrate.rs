@@ -3,10 +3,11 @@
 
 use super::Failure;
 use crate::experiment::{EngineKind, Experiment};
-use crate::job::lab::{predict, Readings};
+use crate::job::lab::Readings;
 use crate::study::calibrate::{
     calibrate, calibrated_scene, write_calibration, CalibrationOptions, FitKey,
 };
+use crate::study::predict::predict;
 use std::path::PathBuf;
 
 /// `calibrate` options.

@@ -1,15 +1,14 @@
 //! `piezostep compare SCENE`: the 3-D run against the reduced-order model,
 //! as a Markdown report with its figure and a JSON file.
 
-use super::{output_dir, run_3d_with_progress, Failure, SceneArgs};
-use crate::scene::load_scene;
+use super::{load_plan, output_dir, run_3d_with_progress, Failure, SceneArgs};
 use crate::study::write_comparison;
 
 pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
-    let scene = load_scene(&args.scene, &args.sets)?;
-    let name = scene.display_name(&args.scene);
+    let plan = load_plan(args, &[])?;
+    let name = plan.name.clone();
     let dir = output_dir(args, &name)?;
-    let report = run_3d_with_progress(args, &scene)?;
+    let report = run_3d_with_progress(args, &plan)?;
     let (md, c) = write_comparison(&report, &dir)?;
     if args.json {
         println!(

@@ -5,6 +5,7 @@
 use super::Failure;
 use crate::job::voltage::{actuator_plant, feedforward_job, model_frf};
 use crate::piezo::signal::write_voltage_csv;
+use crate::plan::Plan;
 use crate::scene::{load_scene, InputName};
 use std::path::PathBuf;
 
@@ -62,7 +63,7 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
     if args.clip {
         sets.push("voltage.clip=true".into());
     }
-    let scene = load_scene(&args.scene, &sets)?;
+    let plan = Plan::resolve(&load_scene(&args.scene, &sets)?, &args.scene)?;
     let name = match args.method {
         MethodArg::Dc => InputName::Dc,
         MethodArg::Inverse => InputName::Inverse,
@@ -70,14 +71,12 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
         MethodArg::Optimal => InputName::Optimal,
         MethodArg::Lab => InputName::Lab,
     };
-    let (signals, summary) = feedforward_job(&scene, &args.scene, name)?;
+    let (signals, summary) = feedforward_job(&plan, name)?;
     let csv = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from("out")
-            .join(scene.display_name(&args.scene))
-            .join(format!(
-                "feedforward_{}.csv",
-                summary.method.replace('+', "_")
-            ))
+        PathBuf::from("out").join(&plan.name).join(format!(
+            "feedforward_{}.csv",
+            summary.method.replace('+', "_")
+        ))
     });
     if let Some(dir) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
@@ -87,7 +86,7 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(&summary).expect("summary serializes");
     std::fs::write(&json, &text)?;
     if let Some(frf) = &args.frf_out {
-        let plant = actuator_plant(&scene, &args.scene)?;
+        let plant = actuator_plant(&plan.device.nominal.actuators)?;
         let f_max = 4.0 * plant.tips.iter().map(|t| t.omega).fold(0.0, f64::max)
             / (2.0 * std::f64::consts::PI);
         model_frf(&plant, f_max, 4001).write(frf)?;

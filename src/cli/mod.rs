@@ -204,7 +204,8 @@ impl From<crate::job::JobError> for Failure {
     fn from(e: crate::job::JobError) -> Self {
         use crate::job::JobError;
         let code = match e {
-            JobError::Scene(_)
+            JobError::InvalidScene(_)
+            | JobError::Plan(_)
             | JobError::Waveform(_)
             | JobError::Urdf(_)
             | JobError::Build(_)
@@ -222,6 +223,21 @@ impl From<crate::scene::SceneError> for Failure {
     fn from(e: crate::scene::SceneError) -> Self {
         crate::job::JobError::from(e).into()
     }
+}
+
+impl From<crate::plan::PlanError> for Failure {
+    fn from(e: crate::plan::PlanError) -> Self {
+        crate::job::JobError::from(e).into()
+    }
+}
+
+/// The scene of `args` (with its `--set`s, and `extra` after them) loaded,
+/// validated and resolved into a plan.
+fn load_plan(args: &SceneArgs, extra: &[String]) -> Result<crate::plan::Plan, Failure> {
+    let mut sets = args.sets.clone();
+    sets.extend(extra.iter().cloned());
+    let scene = crate::scene::load_scene(&args.scene, &sets)?;
+    Ok(crate::plan::Plan::resolve(&scene, &args.scene)?)
 }
 
 impl From<RecordError> for Failure {
@@ -311,16 +327,14 @@ fn spinner(hidden: bool, message: &str) -> indicatif::ProgressBar {
     bar
 }
 
-/// The 3-D job of `scene`, with a progress bar.
+/// The 3-D job of `plan`, with a progress bar.
 fn run_3d_with_progress(
     args: &SceneArgs,
-    scene: &crate::scene::Scene,
+    plan: &crate::plan::Plan,
 ) -> Result<crate::job::engine::EngineReport, Failure> {
     let bar = progress_bar(args, 1000);
     bar.set_message("3-D engine");
-    let report = crate::job::engine::run_3d(scene, &args.scene, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })?;
+    let report = crate::job::engine::run_3d(plan, |f| bar.set_position((f * 1000.0) as u64))?;
     bar.finish_and_clear();
     Ok(report)
 }

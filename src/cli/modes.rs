@@ -2,17 +2,18 @@
 
 use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
 use crate::job::modes::run_modes;
+use crate::plan::Plan;
 use crate::scene::load_scene;
 
 pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let scene = load_scene(&args.scene, &args.sets)?;
-    let name = scene.display_name(&args.scene);
+    let dual = Plan::resolve(&scene, &args.scene)?;
+    let single = Plan::single_mode(&scene, &args.scene)?;
+    let name = dual.name.clone();
     let dir = output_dir(args, &name)?;
     let bar = progress_bar(args, 1000);
     bar.set_message("dual, single");
-    let report = run_modes(&scene, &args.scene, |f| {
-        bar.set_position((f * 1000.0) as u64)
-    })?;
+    let report = run_modes(&dual, &single, |f| bar.set_position((f * 1000.0) as u64))?;
     bar.finish_and_clear();
     let s = &report.summary;
     let text = serde_json::to_string_pretty(s).expect("summary serializes");

@@ -1,9 +1,8 @@
 //! `piezostep poincare SCENE`: sample the Poincaré maps, report X*, γ, γ*.
 
-use super::{mm_s, output_dir, progress_bar, Failure, SceneArgs};
-use crate::job::{maps, scene_device, steady_metrics};
+use super::{load_plan, mm_s, output_dir, progress_bar, Failure, SceneArgs};
+use crate::job::{device, maps, steady_metrics};
 use crate::record::{write_poincare, MapSummary};
-use crate::scene::load_scene;
 use serde::Serialize;
 
 #[derive(Serialize)]
@@ -17,20 +16,24 @@ struct PoincareSummary {
 }
 
 pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure> {
-    let scene = load_scene(&args.scene, &args.sets)?;
-    let points = points.unwrap_or(scene.analysis.poincare_points);
+    let plan = load_plan(args, &[])?;
+    let points = points.unwrap_or(plan.analysis.poincare_points);
     if points < 3 {
         return Err(Failure {
             code: 2,
             message: format!("--points {points}: at least 3 points are needed"),
         });
     }
-    let name = scene.display_name(&args.scene);
-    let bar = progress_bar(args, scene.analysis.poincare_shifts as u64);
+    let name = plan.name.clone();
+    let bar = progress_bar(args, plan.analysis.poincare_shifts as u64);
     bar.set_message("poincare");
-    let (device, _) = scene_device(&scene, &args.scene)?;
-    let (steady, _) = steady_metrics(&device, &scene, crate::analysis::Approach::FromRest)?;
-    let (maps, region) = maps(&device, &scene, &steady, points, || bar.inc(1))?;
+    let (device, _) = device(&plan)?;
+    let (steady, _) = steady_metrics(
+        &device,
+        &plan.simulation,
+        crate::analysis::Approach::FromRest,
+    )?;
+    let (maps, region) = maps(&device, &plan, &steady, points, || bar.inc(1))?;
     bar.finish_and_clear();
     let dir = output_dir(args, &name)?;
     write_poincare(&dir.join("poincare.csv"), &maps)?;

@@ -1,37 +1,37 @@
 //! `piezostep rom SCENE`: the reduced-order job with CSV/JSON output.
 
-use super::{mm_s, output_dir, progress_bar, Failure, RecordArgs, SceneArgs};
+use super::{load_plan, mm_s, output_dir, progress_bar, Failure, RecordArgs, SceneArgs};
 use crate::job::run_rom;
 use crate::record::rerun_log::{self, layout};
 use crate::record::{
     write_poincare, write_switches, write_table, write_timeseries, Summary, TimeSeriesSpec,
     TimeSeriesTable,
 };
-use crate::scene::{load_scene, DeviceKind};
+use crate::scene::DeviceKind;
 
 pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> {
-    let scene = load_scene(&args.scene, &args.sets)?;
-    let name = scene.display_name(&args.scene);
+    let plan = load_plan(args, &[])?;
+    let name = plan.name.clone();
     let dir = output_dir(args, &name)?;
     let rec = rerun_log::open(
         &record.destination(&dir, &name),
         &name,
         layout::rom_layout(),
     )?;
-    let steps = 1 + scene.analysis.poincare_shifts + 2 * scene.sensitivity_keys().len();
+    let steps = 1 + plan.analysis.poincare_shifts + plan.analysis.sensitivity.len();
     let bar = progress_bar(args, steps as u64);
-    let report = run_rom(&scene, &args.scene, |stage| {
+    let report = run_rom(&plan, |stage| {
         bar.set_message(stage.to_string());
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    let model = match scene.device {
+    let model = match plan.device.kind() {
         DeviceKind::Tripod => "A",
         DeviceKind::Stage => "B",
     };
     let summary = Summary::new(&report, &name, model);
     let s = &report.steady;
-    let samples = scene.simulation.samples_per_cycle;
+    let samples = plan.simulation.samples_per_cycle;
     let run_end = s.cycle_start + s.period;
     let table = TimeSeriesTable::sample(
         &s.trajectory,

@@ -8,7 +8,6 @@ use crate::record::rerun_log::{self, layout};
 use crate::record::write_poincare;
 use crate::record::CoreSummary;
 use crate::record::{write_engine_body, write_engine_contacts};
-use crate::scene::load_scene;
 use crate::study::plot::{write_line_figure, Line, ENGINE_COLOUR, ROM_COLOUR};
 use plotters::style::RGBColor;
 
@@ -18,19 +17,21 @@ pub(super) fn run(
     log_every: Option<usize>,
 ) -> Result<(), Failure> {
     // --log-every is `--set engine.log_every=N`, validated with the scene.
-    let mut sets = args.sets.clone();
-    sets.extend(log_every.map(|n| format!("engine.log_every={n}")));
-    let scene = load_scene(&args.scene, &sets)?;
-    let name = scene.display_name(&args.scene);
+    let extra: Vec<String> = log_every
+        .map(|n| format!("engine.log_every={n}"))
+        .into_iter()
+        .collect();
+    let plan = super::load_plan(args, &extra)?;
+    let name = plan.name.clone();
     let dir = output_dir(args, &name)?;
     // Open the recording first: a viewer that cannot be reached fails the
     // command before the run, not after it.
     let rec = rerun_log::open(
         &record.destination(&dir, &name),
         &name,
-        layout::engine_layout(scene.voltage_driven()),
+        layout::engine_layout(plan.voltage_driven()),
     )?;
-    let report = run_3d_with_progress(args, &scene)?;
+    let report = run_3d_with_progress(args, &plan)?;
     write_engine_body(
         &dir.join("engine_body.csv"),
         &report.run,

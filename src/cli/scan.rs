@@ -3,6 +3,7 @@
 
 use super::{output_dir, Failure, SceneArgs};
 use crate::job::run_scan;
+use crate::plan::Plan;
 use crate::scene::load_scene;
 use crate::study::plot::{write_line_figure, Line, ENGINE_COLOUR, ROM_COLOUR};
 use serde::Serialize;
@@ -25,8 +26,9 @@ fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
 
 pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let scene = load_scene(&args.scene, &args.sets)?;
-    let name = scene.display_name(&args.scene);
-    let scan = run_scan(&scene, &args.scene)?;
+    let forward = Plan::resolve(&scene, &args.scene)?;
+    let name = forward.name.clone();
+    let scan = run_scan(&forward, &Plan::reversed(&scene, &args.scene)?)?;
     let dir = output_dir(args, &name)?;
     let mut w = csv::Writer::from_path(dir.join("scan.csv")).map_err(std::io::Error::other)?;
     w.write_record(["t", "y", "v", "direction"])

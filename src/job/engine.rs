@@ -1,113 +1,70 @@
-//! The 3-D job: scene → URDF model + actuators → Rapier run → the same
+//! The 3-D job: plan → URDF model + actuators → Rapier run → the same
 //! summary as the reduced-order job, side by side with it.
 
-use super::voltage::{self, ScenePlan};
-use super::{drive_waveform, run_rom, JobError, RomReport};
+use super::voltage::{self, InputSet};
+use super::{run_rom, JobError, RomReport};
 use crate::analysis::series::{ObservedSettling, Series};
 use crate::analysis::{settling_estimate, CycleMetrics, PoincareMap};
 use crate::engine::actuation::TipDynamics;
 use crate::engine::poincare::{engine_maps, MapRequest};
-use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup, SolverSettings};
+use crate::engine::{run_engine, Actuator, EngineRun, EngineSetup};
 use crate::model::load_urdf;
 use crate::piezo::{Coupling, LimitReport, SampledSignal};
+use crate::plan::{ActuatorPlan, EnginePlan, Plan, ReleasePlan};
 use crate::record::{CoreSummary, MapSummary, Summary};
 use crate::rom::tip::VoltageInput;
-use crate::rom::GRAVITY;
-use crate::scene::{DeviceKind, InputName, Scene, TipMode};
+use crate::scene::{DeviceKind, InputName, TipMode};
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::Path;
 
-/// The engine setup of a scene (its `[engine]` section, read relative to
-/// the scene file at `path`).
-pub fn engine_setup(scene: &Scene, path: &Path) -> Result<EngineSetup, JobError> {
-    Ok(engine_setup_with_tips(scene, path)?.0)
+/// The engine setup of a plan (the URDF loaded, the voltages computed).
+pub fn engine_setup(plan: &Plan) -> Result<EngineSetup, JobError> {
+    Ok(engine_setup_with_tips(plan)?.0)
+}
+
+/// The plan's `[engine]` section, or why the 3-D engine cannot run it.
+pub fn engine_plan(plan: &Plan) -> Result<&EnginePlan, JobError> {
+    plan.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
+        "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
+        plan.source.display()
+    )))
 }
 
 /// The engine setup and how its tips are driven.
-pub fn engine_setup_with_tips(
-    scene: &Scene,
-    path: &Path,
-) -> Result<(EngineSetup, TipsSummary), JobError> {
-    let e = scene.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
-        "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
-        path.display()
-    )))?;
-    let model = path.parent().unwrap_or(Path::new(".")).join(&e.model);
-    let description = load_urdf(&model)?;
-    let drive = drive_waveform(scene)?;
-    let tips = TipPlan::of(scene, path)?;
+pub fn engine_setup_with_tips(plan: &Plan) -> Result<(EngineSetup, TipsSummary), JobError> {
+    let e = engine_plan(plan)?;
+    let description = load_urdf(&e.model)?;
+    let tips = TipPlan::of(plan, e)?;
     let actuators = e
         .actuators
         .iter()
-        .enumerate()
-        .map(|(i, joint)| {
-            let signal = match (&e.signals, scene.device) {
-                (Some(s), _) => s[i],
-                (None, DeviceKind::Tripod) => 1,
-                (None, DeviceKind::Stage) => i as u32 + 1,
-            };
-            Actuator {
-                dynamics: tips.dynamics(scene, i, signal as usize - 1),
-                joint: joint.clone(),
-                drive: if signal == 2 {
-                    drive.with_phase(super::actual_plant(scene).drive.phase)
-                } else {
-                    drive
-                },
-                friction_scale: e.friction_scale.as_ref().map_or(1.0, |f| f[i]),
-                radius_scale: e.radius_scale.as_ref().map_or(1.0, |r| r[i]),
-            }
+        .map(|a| Actuator {
+            dynamics: tips.dynamics(plan, a),
+            joint: a.joint.clone(),
+            drive: a.drive,
+            friction_scale: a.friction_scale,
+            radius_scale: a.radius_scale,
         })
         .collect();
-    let (tilt, roll) = (scene.track.tilt, scene.track.roll);
-    // Gravity in the device frame of a track raised toward +y by `tilt` and
-    // toward +x by `roll` (a unit vector times g).
-    let gravity = [
-        -GRAVITY * roll.sin() * tilt.cos(),
-        -GRAVITY * tilt.sin(),
-        -GRAVITY * roll.cos() * tilt.cos(),
-    ];
-    let tips_summary = tips.summary(scene);
+    let tips_summary = tips.summary(plan);
     let setup = EngineSetup {
         track: description.links[description.root].name != "world",
         description,
         actuators,
-        mu_k: scene.friction.mu_k,
-        mu_s: scene.friction.mu_s,
-        gravity,
-        contact_angle: (scene.device == DeviceKind::Stage).then_some(scene.stage.contact_angle),
-        payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
-        com_offset: scene.imperfections.com_offset,
-        sphere_height: scene.imperfections.sphere_height.clone(),
-        preload: preload_forces(scene),
+        mu_k: e.mu_k,
+        mu_s: e.mu_s,
+        gravity: e.gravity,
+        contact_angle: e.contact_angle,
+        payload: e.payload,
+        com_offset: e.com_offset,
+        sphere_height: e.sphere_height.clone(),
+        preload: e.preload.clone(),
         settle_time: e.settle_time,
         release: false,
-        duration: e.cycles as f64 / scene.drive.frequency,
-        solver: SolverSettings {
-            dt: base_step(e, scene.drive.frequency),
-            iterations: e.solver_iterations,
-            contact_frequency: e.contact_frequency,
-            contact_damping: e.contact_damping,
-            prediction_distance: e.prediction_distance,
-            min_dt: e.event_location(),
-        },
+        duration: e.duration(&plan.drive),
+        solver: e.solver.clone(),
     };
     Ok((setup, tips_summary))
-}
-
-/// The engine's base step, s: `engine.dt`, or with event location the
-/// longest step ≤ `engine.dt` that divides the drive period. (The series
-/// and its cycles are read on the base-step grid; at T/200 a period that is
-/// not a whole number of steps is off by < 0.25 %, but at the long base
-/// steps event location allows — 71.4 per period for the tripod at 140 Hz
-/// and 1e-4 s — the cycles would drift through the drive.)
-pub fn base_step(e: &crate::scene::Engine, frequency: f64) -> f64 {
-    let period = 1.0 / frequency;
-    match e.event_location() {
-        Some(_) => period / (period / e.dt * (1.0 - 1e-12)).ceil(),
-        None => e.dt,
-    }
 }
 
 /// How a 3-D run's tips are driven.
@@ -126,36 +83,30 @@ pub struct TipsSummary {
     pub limits: Vec<LimitReport>,
 }
 
-/// The voltage-driven tips of a scene: which actuators, and the inputs
+/// The voltage-driven tips of a plan: which actuators, and the inputs
 /// (computed once for all of them).
 struct TipPlan {
     modes: Vec<TipMode>,
-    plan: Option<ScenePlan>,
+    set: Option<InputSet>,
     /// Per signal: the played voltage and the coupled-in cross motion.
     signals: Vec<(SampledSignal, Option<[SampledSignal; 2]>)>,
 }
 
 impl TipPlan {
-    fn of(scene: &Scene, path: &Path) -> Result<Self, JobError> {
-        let e = scene.engine.as_ref().expect("engine section checked");
-        let default = match scene.device {
-            DeviceKind::Tripod => scene.tripod.tip,
-            DeviceKind::Stage => scene.stage.tip,
-        };
-        let modes = e.tips.clone().unwrap_or(vec![default; e.actuators.len()]);
+    fn of(plan: &Plan, e: &EnginePlan) -> Result<Self, JobError> {
+        let modes = e.tip_modes();
         if !modes.contains(&TipMode::Voltage) {
             return Ok(TipPlan {
                 modes,
-                plan: None,
+                set: None,
                 signals: Vec::new(),
             });
         }
-        let plan = voltage::plan_inputs(scene, path, voltage::input_name(scene))?;
-        let period = 1.0 / scene.drive.frequency;
-        let per_step = (period / base_step(e, scene.drive.frequency))
-            .round()
-            .max(1.0) as usize;
-        let played: Vec<SampledSignal> = super::actual_inputs(scene, &plan.inputs)
+        let set = voltage::plan_inputs(plan, plan.inputs.method)?;
+        let period = plan.period();
+        let per_step = (period / e.solver.dt).round().max(1.0) as usize;
+        let built = &plan.device.built;
+        let played: Vec<SampledSignal> = super::actual_inputs(&built.playback, &set.inputs)
             .iter()
             .map(|input| match input {
                 VoltageInput::Sampled(s) => s.clone(),
@@ -167,7 +118,7 @@ impl TipPlan {
             .collect();
         // The stacks couple as built (imperfections.coupling), whatever
         // the design assumed.
-        let actual = voltage::actuator_plant(&super::actual_plant(scene), path)?;
+        let actual = voltage::actuator_plant(&built.actuators)?;
         let cross = match actual.coupling {
             Coupling::None => vec![None; played.len()],
             _ => actual.cross_motion(&played).into_iter().map(Some).collect(),
@@ -175,49 +126,32 @@ impl TipPlan {
         Ok(TipPlan {
             modes,
             signals: played.into_iter().zip(cross).collect(),
-            plan: Some(plan),
+            set: Some(set),
         })
     }
 
-    fn summary(&self, scene: &Scene) -> TipsSummary {
+    fn summary(&self, plan: &Plan) -> TipsSummary {
         TipsSummary {
             modes: self.modes.clone(),
-            input: self.plan.as_ref().map(|_| voltage::input_name(scene)),
-            dac_rate: self.plan.as_ref().map(|_| scene.voltage.dac_rate),
-            limits: self.plan.as_ref().map_or(Vec::new(), |p| p.limits.clone()),
+            input: self.set.as_ref().map(|_| plan.inputs.method),
+            dac_rate: self.set.as_ref().map(|_| plan.inputs.dac_rate),
+            limits: self.set.as_ref().map_or(Vec::new(), |p| p.limits.clone()),
         }
     }
 
-    /// Dynamics of actuator `i` on signal index `signal` (`None` if kinematic).
-    fn dynamics(&self, scene: &Scene, i: usize, signal: usize) -> Option<TipDynamics> {
-        if self.modes[i] != TipMode::Voltage {
+    /// Dynamics of actuator `a` (`None` if kinematic).
+    fn dynamics(&self, plan: &Plan, a: &ActuatorPlan) -> Option<TipDynamics> {
+        if a.tip != TipMode::Voltage {
             return None;
         }
-        let (volts, cross) = self.signals[signal].clone();
-        let scene = &super::actual_plant(scene);
-        let model = match scene.device {
-            DeviceKind::Tripod => voltage::leg_model(scene),
-            DeviceKind::Stage => voltage::stack_model(scene, signal),
-        };
+        let (volts, cross) = self.signals[a.signal].clone();
         Some(TipDynamics {
-            model,
+            model: plan.device.built.tip_model(a.signal),
             volts,
             cross,
-            signal,
+            signal: a.signal,
         })
     }
-}
-
-/// The stage's preload springs: `stage.preload` is the vertical load on each
-/// actuator (as in model B); the stage's weight (`stage.mass`, as in model B
-/// and the URDF) supplies `M g cos θ / 2` of it, a spring the rest.
-fn preload_forces(scene: &Scene) -> Option<Vec<f64>> {
-    let loads = scene
-        .stage
-        .preload
-        .filter(|_| scene.device == DeviceKind::Stage)?;
-    let share = 0.5 * scene.stage.mass * GRAVITY * scene.track.tilt.cos();
-    Some(loads.iter().map(|p| p - share).collect())
 }
 
 /// One contact over the steady cycle.
@@ -324,10 +258,10 @@ pub struct ObservedDecay {
 /// Where the ROM compared with a run differs from it by construction: the
 /// tripod's reduced model lumps the three legs into one, so it cannot
 /// follow per-leg `engine.tips` (the stage's model B takes them per stack).
-fn rom_note(scene: &Scene, tips: &TipsSummary) -> Option<String> {
-    let lumped = scene.tripod.tip;
+fn rom_note(plan: &Plan, tips: &TipsSummary) -> Option<String> {
+    let lumped = plan.device.built.rom_tips[0];
     let differs = tips.modes.iter().any(|m| *m != lumped);
-    (scene.device == DeviceKind::Tripod && differs).then(|| {
+    (plan.device.kind() == DeviceKind::Tripod && differs).then(|| {
         format!(
             "the ROM's legs follow tripod.tip = \"{}\" for all three; this run's engine.tips differ",
             if lumped == TipMode::Voltage { "voltage" } else { "kinematic" }
@@ -362,15 +296,11 @@ pub struct EngineReport {
 /// Run the 3-D engine on a scene and compare with its reduced-order model.
 /// With `engine.poincare` (the default) the engine's own Poincaré maps give
 /// the 3-D fixed point, γ, γ* and κ_est; `progress` gets the fraction done.
-pub fn run_3d(
-    scene: &Scene,
-    path: &Path,
-    mut progress: impl FnMut(f64),
-) -> Result<EngineReport, JobError> {
-    super::check_held_on_track(scene, path)?;
-    let (setup, tips) = engine_setup_with_tips(scene, path)?;
-    let e = scene.engine.as_ref().expect("engine section checked");
-    let a = &scene.analysis;
+pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport, JobError> {
+    super::check_held_on_track(plan)?;
+    let (setup, tips) = engine_setup_with_tips(plan)?;
+    let e = engine_plan(plan)?;
+    let a = &plan.analysis;
     // Share of the work in the run: its cycles against one period per map
     // sample, spread over the threads.
     let map_periods = if e.poincare {
@@ -382,24 +312,22 @@ pub fn run_3d(
     let started = std::time::Instant::now();
     let run = run_engine(&setup, e.log_every, |f| progress(run_share * f))?;
     let wall_time = started.elapsed().as_secs_f64();
-    let rom_report = run_rom(scene, path, |_| {});
-    let rom = rom_report
-        .as_ref()
-        .map(|r| Summary::new(r, &scene.display_name(path), ""));
+    let rom_report = run_rom(plan, |_| {});
+    let rom = rom_report.as_ref().map(|r| Summary::new(r, &plan.name, ""));
     let rom_velocity = match &rom_report {
         Ok(r) => Some(rom_velocity_at_frames(r, &run)?),
         Err(_) => None,
     };
     let (y, v) = along_y(&run);
-    let series = series_of(&run, scene, &y, &v);
+    let series = series_of(&run, plan, &y, &v);
     let metrics = series.last_cycle();
     let settling = series.settling(a.settling_threshold);
     let maps = if e.poincare {
         let last_cycle = &v[v.len() - 1 - series.steps_per_cycle()..];
-        let region = map_region(scene, rom_report.as_ref().ok(), &setup, last_cycle);
+        let region = map_region(plan, rom_report.as_ref().ok(), &setup, last_cycle);
         let mut done = 0;
         let shifts = a.poincare_shifts;
-        engine_poincare(&setup, scene, region, || {
+        engine_poincare(&setup, plan, region, || {
             done += 1;
             progress(run_share + (1.0 - run_share) * done as f64 / shifts as f64)
         })
@@ -424,7 +352,7 @@ pub fn run_3d(
     let relative_error = rom_core.as_ref().map_or_else(BTreeMap::new, |rom_core| {
         relative_errors(&core, rom_core, drive.peak_velocity(), drive.amplitude())
     });
-    let measured = measure_last(scene, &series);
+    let measured = measure_last(plan, &series);
     let summary = EngineSummary {
         measured: measured.as_ref().map(|m| m.summary.clone()),
         contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
@@ -441,13 +369,13 @@ pub fn run_3d(
         rom: rom_core,
         rom_error: rom.as_ref().err().map(|e| e.to_string()),
         relative_error,
-        scene: scene.display_name(path),
+        scene: plan.name.clone(),
         model: setup.description.file.display().to_string(),
         dt: run.dt,
         steps: run.records.len() - 1,
         step_counts: run.steps,
         steady: settling.steady,
-        rom_note: rom_note(scene, &tips),
+        rom_note: rom_note(plan, &tips),
         tips,
         wall_time,
     };
@@ -489,12 +417,12 @@ impl EngineMaps {
 /// there is reported, not fatal: the run's other figures stand).
 fn engine_poincare(
     setup: &EngineSetup,
-    scene: &Scene,
+    plan: &Plan,
     region: (f64, f64),
     progress: impl FnMut(),
 ) -> EngineMaps {
-    let a = &scene.analysis;
-    let period = 1.0 / scene.drive.frequency;
+    let a = &plan.analysis;
+    let period = plan.period();
     let request = MapRequest::evenly(period, a.poincare_shifts, region, a.poincare_points);
     match engine_maps(setup, &request, progress) {
         Ok(maps) => EngineMaps {
@@ -515,13 +443,13 @@ fn engine_poincare(
 /// else the ROM's rule applied to the run: the tip velocities and the last
 /// cycle's body velocities, widened by a quarter on each side.
 fn map_region(
-    scene: &Scene,
+    plan: &Plan,
     rom: Option<&RomReport>,
     setup: &EngineSetup,
     last_cycle: &[f64],
 ) -> (f64, f64) {
-    if let Some([lo, hi]) = scene.analysis.poincare_region {
-        return (lo, hi);
+    if let Some(region) = plan.analysis.poincare_region {
+        return region;
     }
     if let Some(r) = rom {
         return r.region;
@@ -544,16 +472,14 @@ fn map_region(
 /// figures and what the scene's instrument makes of it. Calibration and
 /// validation repeat this.
 pub fn run_3d_only(
-    scene: &Scene,
-    path: &Path,
+    plan: &Plan,
     progress: impl FnMut(f64),
 ) -> Result<(CycleMetrics, Option<super::measure::MeasuredRun>), JobError> {
-    let setup = engine_setup(scene, path)?;
-    let log_every = scene.engine.as_ref().map_or(10, |e| e.log_every);
-    let run = run_engine(&setup, log_every, progress)?;
+    let setup = engine_setup(plan)?;
+    let run = run_engine(&setup, engine_plan(plan)?.log_every, progress)?;
     let (y, v) = along_y(&run);
-    let series = series_of(&run, scene, &y, &v);
-    Ok((series.last_cycle(), measure_last(scene, &series)))
+    let series = series_of(&run, plan, &y, &v);
+    Ok((series.last_cycle(), measure_last(plan, &series)))
 }
 
 /// The moving body's position and velocity along y at every step.
@@ -564,10 +490,10 @@ fn along_y(run: &EngineRun) -> (Vec<f64>, Vec<f64>) {
         .unzip()
 }
 
-fn series_of<'a>(run: &'a EngineRun, scene: &Scene, y: &'a [f64], v: &'a [f64]) -> Series<'a> {
+fn series_of<'a>(run: &'a EngineRun, plan: &Plan, y: &'a [f64], v: &'a [f64]) -> Series<'a> {
     Series {
         dt: run.dt,
-        period: 1.0 / scene.drive.frequency,
+        period: plan.period(),
         y,
         v,
         stick: &run.stick_share,
@@ -577,10 +503,10 @@ fn series_of<'a>(run: &'a EngineRun, scene: &Scene, y: &'a [f64], v: &'a [f64]) 
 
 /// The run's end seen through the scene's instrument (its last cycle
 /// repeated when the run is shorter than the record).
-fn measure_last(scene: &Scene, series: &Series) -> Option<super::measure::MeasuredRun> {
+fn measure_last(plan: &Plan, series: &Series) -> Option<super::measure::MeasuredRun> {
     let per = series.steps_per_cycle();
     let last = (series.y.len() - 1) / per * per - per;
-    super::measure::measure_samples(scene, series.y, series.dt, last, per)
+    super::measure::measure_samples(plan, series.y, series.dt, last, per)
 }
 
 /// The release in 3-D (MODEL §7A's ramp): the device settles on its track
@@ -588,23 +514,18 @@ fn measure_last(scene: &Scene, series: &Series) -> Option<super::measure::Measur
 /// go at `release.time`; the returned function is the distance its centre of
 /// mass has travelled down the slope by time t (on the instrument's clock),
 /// linear between engine steps, m.
-pub fn release_3d(scene: &Scene, path: &Path) -> Result<Box<dyn Fn(f64) -> f64>, JobError> {
-    let spec = scene.release.clone().unwrap_or(crate::scene::ReleaseSpec {
-        time: 0.0,
-        start: 0.0,
-        duration: 0.5,
-    });
-    let mut setup = engine_setup(scene, path)?;
+pub fn release_3d(plan: &Plan, spec: &ReleasePlan) -> Result<Box<dyn Fn(f64) -> f64>, JobError> {
+    let spec = *spec;
+    let mut setup = engine_setup(plan)?;
     setup.release = true;
     setup.duration = spec.duration;
-    let still = crate::waveform::Waveform::poly5(scene.drive.frequency, scene.drive.skew, 0.0)?;
     for a in &mut setup.actuators {
-        a.drive = still;
+        a.drive = plan.drive.still;
         a.dynamics = None;
     }
     let run = run_engine(&setup, usize::MAX, |_| {})?;
     // Downhill is −y for a positive tilt.
-    let downhill = -scene.track.tilt.signum();
+    let downhill = -plan.device.nominal.mechanics.tilt().signum();
     let y0 = run.records[0].position[1];
     let d: Vec<f64> = run
         .records

@@ -1,17 +1,15 @@
-//! An experiment's conditions run through a model and its instrument
-//! chain: one predicted number per measured number, in the experiment's
-//! order ([`crate::experiment::Experiment::data`]). Calibration and
-//! validation both call [`predict`].
+//! An experiment's condition, resolved into a plan, run through a model
+//! and its instrument chain: one predicted number per measured number, in
+//! the experiment's order ([`crate::experiment::Experiment::data`]).
+//! Calibration and validation both call `crate::study::predict`, which
+//! resolves each condition's scene and calls [`predict_point`].
 
 use super::{steady_measured, JobError};
 use crate::experiment::{EngineKind, Experiment, Procedure, Quantity};
 use crate::instrument::Measured;
+use crate::plan::Plan;
 use crate::rom::release::Release;
-use crate::scene::{load_scene, Scene};
 use std::path::Path;
-
-/// How a scene is changed before it runs (a model variant).
-pub type SceneEdit<'a> = &'a (dyn Fn(&mut Scene) + Sync);
 
 /// What a model predicts for one condition.
 #[derive(Clone, Debug, PartialEq)]
@@ -37,55 +35,27 @@ pub enum Readings {
     Expected,
 }
 
-/// Run every point of `exp` with `engine`, the extra `sets` (e.g. fitted
-/// values) and `edit` applied, and predict its measured numbers.
-pub fn predict(
-    exp: &Experiment,
-    engine: EngineKind,
-    scene_path: &Path,
-    sets: &[String],
-    edit: SceneEdit,
-    readings: Readings,
-) -> Result<Vec<PointPrediction>, JobError> {
-    use rayon::prelude::*;
-    (0..exp.file.points.len())
-        .into_par_iter()
-        .map(|i| {
-            let mut all = exp.sets(i);
-            all.extend(sets.iter().cloned());
-            let mut scene = load_scene(scene_path, &all)?;
-            edit(&mut scene);
-            scene.validate(scene_path)?;
-            predict_point(exp, i, &scene, scene_path, engine, readings)
-        })
-        .collect()
-}
-
-/// Predict the scene's measured numbers for one condition without data
+/// Predict a plan's measured numbers for one condition without data
 /// (`predict` entries): the instrument's summary and the true figures.
-pub fn predict_condition(
-    scene: &Scene,
-    path: &Path,
-    engine: EngineKind,
-) -> Result<PointPrediction, JobError> {
-    steady_prediction(scene, path, engine, &[])
+pub fn predict_condition(plan: &Plan, engine: EngineKind) -> Result<PointPrediction, JobError> {
+    steady_prediction(plan, engine, &[])
 }
 
-fn predict_point(
+/// Predict point `i` of `exp` from its resolved plan.
+pub fn predict_point(
     exp: &Experiment,
     i: usize,
-    scene: &Scene,
-    path: &Path,
+    plan: &Plan,
     engine: EngineKind,
     readings: Readings,
 ) -> Result<PointPrediction, JobError> {
     let point = &exp.file.points[i];
     let quantities: Vec<Quantity> = point.measured.iter().map(|d| d.quantity).collect();
     match exp.file.procedure {
-        Procedure::Steady => steady_prediction(scene, path, engine, &quantities),
+        Procedure::Steady => steady_prediction(plan, engine, &quantities),
         Procedure::Release => {
             let times = exp.series[i].as_ref().map_or(&[][..], |(t, _)| &t[..]);
-            release_prediction(scene, path, engine, times, readings)
+            release_prediction(plan, engine, times, readings)
         }
     }
 }
@@ -98,22 +68,21 @@ fn no_instrument(path: &Path) -> JobError {
 }
 
 fn steady_prediction(
-    scene: &Scene,
-    path: &Path,
+    plan: &Plan,
     engine: EngineKind,
     quantities: &[Quantity],
 ) -> Result<PointPrediction, JobError> {
     let (measured, mean, p2p) = match engine {
         EngineKind::Rom => {
-            let (metrics, m) = steady_measured(scene, path)?;
+            let (metrics, m) = steady_measured(plan)?;
             (m, metrics.mean_velocity, metrics.p2p_velocity)
         }
         EngineKind::ThreeD => {
-            let r = super::engine::run_3d_only(scene, path, |_| {})?;
+            let r = super::engine::run_3d_only(plan, |_| {})?;
             (r.1, r.0.mean_velocity, r.0.p2p_velocity)
         }
     };
-    let measured = measured.ok_or_else(|| no_instrument(path))?.summary;
+    let measured = measured.ok_or_else(|| no_instrument(&plan.source))?.summary;
     let values = quantities
         .iter()
         .map(|q| match q {
@@ -131,34 +100,35 @@ fn steady_prediction(
 
 /// The release (ramp): positions read along the slope at `times`.
 fn release_prediction(
-    scene: &Scene,
-    path: &Path,
+    plan: &Plan,
     engine: EngineKind,
     times: &[f64],
     readings: Readings,
 ) -> Result<PointPrediction, JobError> {
-    let spec = scene.release.as_ref().ok_or_else(|| {
+    let spec = plan.release.ok_or_else(|| {
         JobError::Engine(format!(
             "{}: no [release] section: procedure = \"release\" needs release.time and release.start",
-            path.display()
+            plan.source.display()
         ))
     })?;
-    let video = scene
+    let video = plan
         .instrument
         .as_ref()
         .and_then(|i| i.video.clone())
-        .ok_or_else(|| no_instrument(path))?;
+        .ok_or_else(|| no_instrument(&plan.source))?;
     let distance: Box<dyn Fn(f64) -> f64> = match engine {
         EngineKind::Rom => {
+            let mechanics = &plan.device.nominal.mechanics;
+            let (mu_k, mu_s) = mechanics.friction();
             let r = Release {
-                tilt: scene.track.tilt,
-                mu_k: scene.friction.mu_k,
-                mu_s: scene.friction.mu_s,
+                tilt: mechanics.tilt(),
+                mu_k,
+                mu_s,
                 time: spec.time,
             };
             Box::new(move |t| r.distance(t))
         }
-        EngineKind::ThreeD => super::engine::release_3d(scene, path)?,
+        EngineKind::ThreeD => super::engine::release_3d(plan, &spec)?,
     };
     let values = times
         .iter()

@@ -6,7 +6,7 @@
 
 use crate::analysis::SteadyState;
 use crate::instrument::{Measured, MeasuredSeries};
-use crate::scene::Scene;
+use crate::plan::Plan;
 
 /// A measured run: the summary and the series beside the true position.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,9 +33,9 @@ pub fn periodic_position(
 /// Measure a periodic steady motion `position` (m, defined for every t)
 /// through the scene's instrument, if it has one. The record starts after
 /// the warm-up, at a whole number of periods.
-pub fn measure_periodic(scene: &Scene, position: &dyn Fn(f64) -> f64) -> Option<MeasuredRun> {
-    let instrument = scene.instrument.as_ref()?;
-    let period = 1.0 / scene.drive.frequency;
+pub fn measure_periodic(plan: &Plan, position: &dyn Fn(f64) -> f64) -> Option<MeasuredRun> {
+    let instrument = plan.instrument.as_ref()?;
+    let period = plan.period();
     let (warm, _) = instrument.span(period);
     let start = (warm / period).ceil() * period;
     let (summary, series) = instrument.measure(position, start, period);
@@ -43,13 +43,13 @@ pub fn measure_periodic(scene: &Scene, position: &dyn Fn(f64) -> f64) -> Option<
 }
 
 /// The reduced-order steady cycle of a run from rest seen through the
-/// scene's instrument.
-pub fn measure_rom(scene: &Scene, steady: &SteadyState, mean_velocity: f64) -> Option<MeasuredRun> {
+/// plan's instrument.
+pub fn measure_rom(plan: &Plan, steady: &SteadyState, mean_velocity: f64) -> Option<MeasuredRun> {
     let tr = &steady.trajectory;
     let t0 = steady.cycle_start;
     let y0 = tr.state(t0).y;
     let position = periodic_position(|s| tr.state(t0 + s).y - y0, steady.period, mean_velocity);
-    measure_periodic(scene, &position)
+    measure_periodic(plan, &position)
 }
 
 /// A uniformly sampled run (`y[k]` at `k dt`; its last cycle `[start,
@@ -58,13 +58,13 @@ pub fn measure_rom(scene: &Scene, steady: &SteadyState, mean_velocity: f64) -> O
 /// is not periodic, and a looped input its loop), else its last cycle
 /// repeated.
 pub fn measure_samples(
-    scene: &Scene,
+    plan: &Plan,
     y: &[f64],
     dt: f64,
     start: usize,
     n: usize,
 ) -> Option<MeasuredRun> {
-    let instrument = scene.instrument.as_ref()?;
+    let instrument = plan.instrument.as_ref()?;
     let period = n as f64 * dt;
     let (warm, record) = instrument.span(period);
     let end = (y.len() - 1) as f64 * dt;
@@ -86,5 +86,5 @@ pub fn measure_samples(
         y[start + k] * (1.0 - w) + y[start + k + 1] * w - y[start]
     };
     let position = periodic_position(cycle, period, mean);
-    measure_periodic(scene, &position)
+    measure_periodic(plan, &position)
 }

@@ -6,9 +6,9 @@
 
 use super::engine::{run_3d, EngineReport};
 use super::JobError;
-use crate::scene::{DeviceKind, Scene};
+use crate::plan::Plan;
+use crate::scene::DeviceKind;
 use serde::Serialize;
-use std::path::Path;
 
 /// One mode's figures.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -79,25 +79,26 @@ fn figures(r: &EngineReport, phase: f64) -> ModeFigures {
     }
 }
 
-/// Run `scene` (read from `path`) in dual and single mode.
+/// Run a scene in dual mode (`dual`, its own phase) and single mode
+/// (`single`, the same scene at φ = 0: [`Plan::single_mode`]).
 pub fn run_modes(
-    scene: &Scene,
-    path: &Path,
+    dual: &Plan,
+    single: &Plan,
     mut progress: impl FnMut(f64),
 ) -> Result<ModesReport, JobError> {
-    if scene.device != DeviceKind::Stage || scene.drive.phase == 0.0 {
+    let kind = dual.device.kind();
+    if kind != DeviceKind::Stage || dual.drive.phase == 0.0 || single.drive.phase != 0.0 {
         return Err(JobError::Engine(format!(
             "{}: modes compares a two-actuator stage in dual mode (drive.phase ≠ 0, e.g. 0.5) with φ = 0; this scene is {} with drive.phase = {}",
-            path.display(),
-            if scene.device == DeviceKind::Stage { "a stage" } else { "a tripod" },
-            scene.drive.phase
+            dual.source.display(),
+            if kind == DeviceKind::Stage { "a stage" } else { "a tripod" },
+            dual.drive.phase
         )));
     }
-    let dual = run_3d(scene, path, |f| progress(0.5 * f))?;
-    let mut single_scene = scene.clone();
-    single_scene.drive.phase = 0.0;
-    let single = run_3d(&single_scene, path, |f| progress(0.5 + 0.5 * f))?;
-    let d = figures(&dual, scene.drive.phase);
+    let phase = dual.drive.phase;
+    let dual = run_3d(dual, |f| progress(0.5 * f))?;
+    let single = run_3d(single, |f| progress(0.5 + 0.5 * f))?;
+    let d = figures(&dual, phase);
     let s = figures(&single, 0.0);
     let rom_p2p_ratio = match (d.rom_p2p_velocity, s.rom_p2p_velocity) {
         (Some(a), Some(b)) if b > 0.0 => Some(a / b),
@@ -109,7 +110,7 @@ pub fn run_modes(
     };
     let summary = ModesSummary {
         measured_p2p_ratio,
-        scene: scene.display_name(path),
+        scene: dual.summary.scene.clone(),
         p2p_ratio: d.p2p_velocity / s.p2p_velocity,
         rom_p2p_ratio,
         dual: d,

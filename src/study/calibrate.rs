@@ -20,9 +20,10 @@
 //!   residuals.
 
 use crate::experiment::{EngineKind, Experiment};
-use crate::job::lab::{predict, Readings};
+use crate::job::lab::Readings;
 use crate::job::JobError;
 use crate::scene::load_scene;
+use crate::study::predict::predict;
 use argmin::core::{CostFunction, Executor, State};
 use argmin::solver::neldermead::NelderMead;
 use nalgebra::{DMatrix, DVector};

@@ -165,7 +165,8 @@ impl Setting<'_> {
             ideal_chain(&mut scene);
         }
         scene.validate(self.scene)?;
-        let (metrics, measured) = crate::job::steady_measured(&scene, self.scene)?;
+        let plan = crate::plan::Plan::resolve(&scene, self.scene)?;
+        let (metrics, measured) = crate::job::steady_measured(&plan)?;
         let run = measured.ok_or_else(|| {
             JobError::Engine(format!(
                 "{}: no [instrument] section: explain reads the measured number",
@@ -179,7 +180,7 @@ impl Setting<'_> {
         Ok(Reading {
             value,
             true_mean_velocity: metrics.mean_velocity,
-            spectrum: spectrum(&run.series.t, &run.series.v, 1.0 / scene.drive.frequency),
+            spectrum: spectrum(&run.series.t, &run.series.v, plan.period()),
         })
     }
 }

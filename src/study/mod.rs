@@ -15,6 +15,7 @@ pub mod explain;
 pub mod grid;
 pub mod merge;
 pub mod plot;
+pub mod predict;
 pub mod sweep;
 pub mod validate;
 

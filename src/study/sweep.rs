@@ -171,8 +171,12 @@ fn evaluate(scene: &Scene, path: &Path, engine: EngineChoice) -> Outcome {
         relative: BTreeMap::new(),
         error: Some(error),
     };
+    let plan = match crate::plan::Plan::resolve(scene, path) {
+        Ok(plan) => plan,
+        Err(e) => return empty(e.to_string()),
+    };
     match engine {
-        EngineChoice::Rom => match run_rom(scene, path, |_| {}) {
+        EngineChoice::Rom => match run_rom(&plan, |_| {}) {
             Ok(r) => Outcome {
                 rom: Some(Summary::new(&r, "", "").core),
                 engine: None,
@@ -182,7 +186,7 @@ fn evaluate(scene: &Scene, path: &Path, engine: EngineChoice) -> Outcome {
             },
             Err(e) => empty(e.to_string()),
         },
-        EngineChoice::Engine3d | EngineChoice::Both => match run_3d(scene, path, |_| {}) {
+        EngineChoice::Engine3d | EngineChoice::Both => match run_3d(&plan, |_| {}) {
             Ok(r) => {
                 let both = engine == EngineChoice::Both;
                 let s = r.summary;
@@ -270,7 +274,11 @@ pub fn run_sweep(
         engine: opts.engine,
         points: grid.len(),
         shard: (opts.shard != Shard::ALL).then_some([opts.shard.index, opts.shard.count]),
-        inputs: input_fingerprints(&base, &opts.scene),
+        // A base scene that does not resolve has no inputs to fingerprint:
+        // its points fail, each with the reason in its row.
+        inputs: crate::plan::Plan::resolve(&base, &opts.scene)
+            .map(|plan| input_fingerprints(&plan))
+            .unwrap_or_default(),
     };
     std::fs::create_dir_all(&opts.out).map_err(io_error(&opts.out))?;
     check_manifest(&opts.out.join("sweep.json"), &manifest)?;
@@ -377,13 +385,12 @@ pub(crate) fn write_plots(
     super::plot::plot_sweep(&table, &title, dir)
 }
 
-/// The files `scene` (read from `path`) depends on besides itself, and a
-/// SHA-256 of each.
-fn input_fingerprints(scene: &Scene, path: &Path) -> BTreeMap<String, String> {
-    let dir = path.parent().unwrap_or(Path::new("."));
+/// The files a plan depends on besides its scene (the URDF and its
+/// meshes, the voltage file, the measured coupling), and a SHA-256 of each.
+fn input_fingerprints(plan: &crate::plan::Plan) -> BTreeMap<String, String> {
     let mut files: Vec<PathBuf> = Vec::new();
-    if let Some(e) = &scene.engine {
-        let model = dir.join(&e.model);
+    if let Some(e) = &plan.engine {
+        let model = e.model.clone();
         if let Ok(d) = crate::model::load_urdf(&model) {
             for link in &d.links {
                 for g in link.collisions.iter().chain(&link.visuals) {
@@ -395,8 +402,12 @@ fn input_fingerprints(scene: &Scene, path: &Path) -> BTreeMap<String, String> {
         }
         files.push(model);
     }
-    let v = &scene.voltage;
-    files.extend(v.file.iter().chain(&v.frf).map(|f| dir.join(f)));
+    files.extend(plan.inputs.file.iter().cloned());
+    if let crate::plan::CouplingSource::Measured { file, .. } =
+        &plan.device.nominal.actuators.coupling
+    {
+        files.push(file.clone());
+    }
     files
         .into_iter()
         .map(|f| {

@@ -8,9 +8,11 @@
 //! an experiment (a voltage variant for the undriven ramp) is left out.
 
 use crate::experiment::{EngineKind, Experiment, Procedure};
-use crate::job::lab::{predict, predict_condition, Readings};
+use crate::job::lab::{predict_condition, Readings};
 use crate::job::JobError;
+use crate::plan::Plan;
 use crate::scene::{load_scene, DeviceKind, Scene, TipMode};
+use crate::study::predict::predict;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -59,13 +61,12 @@ impl Variant {
         }
     }
 
-    /// Whether the variant applies to the experiment's scene.
-    fn applies(&self, exp: &Experiment, scene: &Scene) -> bool {
-        let voltage = scene.voltage_driven();
+    /// Whether the variant applies to the experiment's scene (resolved).
+    fn applies(&self, exp: &Experiment, plan: &Plan) -> bool {
         match self {
             Variant::KinematicRom => exp.file.procedure == Procedure::Steady,
-            Variant::VoltageRom | Variant::VoltageRomEqualMu => voltage,
-            Variant::Engine3d => scene.engine.is_some(),
+            Variant::VoltageRom | Variant::VoltageRomEqualMu => plan.voltage_driven(),
+            Variant::Engine3d => plan.engine.is_some(),
             Variant::Calibrated => exp.calibrated_path.is_some(),
         }
     }
@@ -139,11 +140,13 @@ pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentRepo
     experiments
         .iter()
         .map(|exp| {
-            let base = load_scene(&exp.scene_path, &exp.sets(0));
+            let base = load_scene(&exp.scene_path, &exp.sets(0))
+                .ok()
+                .and_then(|s| Plan::resolve(&s, &exp.scene_path).ok());
             let variants: Vec<Variant> = Variant::ALL
                 .into_iter()
                 .filter(|v| !(skip_3d && *v == Variant::Engine3d))
-                .filter(|v| base.as_ref().is_ok_and(|s| v.applies(exp, s)))
+                .filter(|v| base.as_ref().is_some_and(|p| v.applies(exp, p)))
                 .collect();
             let results = variants.par_iter().map(|v| run_variant(exp, *v)).collect();
             ExperimentReport {
@@ -187,7 +190,8 @@ fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
             .map(|p| {
                 let mut scene = load_scene(&scene_path, &crate::experiment::set_args(&p.set))?;
                 e(&mut scene);
-                let r = predict_condition(&scene, &scene_path, variant.engine())?;
+                let plan = Plan::resolve(&scene, &scene_path)?;
+                let r = predict_condition(&plan, variant.engine())?;
                 Ok((
                     p.label.clone(),
                     r.measured.map_or(f64::NAN, |m| m.mean_velocity),

@@ -2,10 +2,52 @@
 #![allow(dead_code)]
 
 use piezostep::analysis::{CycleMetrics, SteadyState};
-use piezostep::job::{scene_device, steady_metrics};
+use piezostep::job::{device, steady_metrics};
+use piezostep::plan::{Mechanics, Plan};
+use piezostep::rom::stage::StageParams;
+use piezostep::rom::stepper::StepperParams;
 use piezostep::rom::Device;
 use piezostep::scene::{load_scene, Scene};
 use std::path::{Path, PathBuf};
+
+/// A validated scene (read from `path`) resolved into its plan.
+pub fn plan_of(scene: &Scene, path: &Path) -> Plan {
+    Plan::resolve(scene, path).expect("scene resolves into a plan")
+}
+
+/// A shipped scene with overrides, resolved into its plan.
+pub fn plan(name: &str, sets: &[&str]) -> Plan {
+    plan_of(&scene(name, sets), &scene_path(name))
+}
+
+/// Model A's parameters of a tripod scene as designed.
+pub fn stepper_params(scene: &Scene) -> StepperParams {
+    match plan_of(scene, Path::new("scene.toml"))
+        .device
+        .nominal
+        .mechanics
+    {
+        Mechanics::Tripod(p) => p,
+        Mechanics::Stage(_) => panic!("not a tripod scene"),
+    }
+}
+
+/// Model B's parameters of a stage scene as designed.
+pub fn stage_params(scene: &Scene) -> StageParams {
+    match plan_of(scene, Path::new("scene.toml"))
+        .device
+        .nominal
+        .mechanics
+    {
+        Mechanics::Stage(p) => p,
+        Mechanics::Tripod(_) => panic!("not a stage scene"),
+    }
+}
+
+/// The drive waveform of signal 1.
+pub fn drive_waveform(scene: &Scene) -> piezostep::waveform::Waveform {
+    plan_of(scene, Path::new("scene.toml")).drive.waveform
+}
 
 /// Path of a shipped scene.
 pub fn scene_path(name: &str) -> PathBuf {
@@ -22,10 +64,14 @@ pub fn scene(name: &str, sets: &[&str]) -> Scene {
 
 /// Device, steady state and metrics of a shipped scene with overrides.
 pub fn steady(name: &str, sets: &[&str]) -> (Device, SteadyState, CycleMetrics) {
-    let sc = scene(name, sets);
-    let (device, _) = scene_device(&sc, &scene_path(name)).expect("device builds");
-    let (s, m) = steady_metrics(&device, &sc, piezostep::analysis::Approach::FromRest)
-        .expect("simulation runs");
+    let plan = plan(name, sets);
+    let (device, _) = device(&plan).expect("device builds");
+    let (s, m) = steady_metrics(
+        &device,
+        &plan.simulation,
+        piezostep::analysis::Approach::FromRest,
+    )
+    .expect("simulation runs");
     assert!(s.converged, "{name} {sets:?} did not reach a steady state");
     (device, s, m)
 }

@@ -1,0 +1,311 @@
+//! The device plant: `device`, `friction`, `track`, `tripod.*`, `stage.*`,
+//! `voltage.coupling`/`voltage.frf` and `[imperfections]`. Resolved twice:
+//! as designed (what the feedforward knows) and as built (what runs).
+
+use super::{drive, Plan, PlanError};
+use crate::piezo::TipModel;
+use crate::rom::stage::{stage_system, StageParams};
+use crate::rom::stepper::{stepper_system, StepperParams};
+use crate::rom::FrictionSystem;
+use crate::scene::{DeviceKind, Scene, TipMode};
+use std::path::{Path, PathBuf};
+
+/// The mechanics of model A or B with prescribed tips.
+#[derive(Clone, Copy, Debug)]
+pub enum Mechanics {
+    /// Model A: the tripod on its track.
+    Tripod(StepperParams),
+    /// Model B: the stage on its two stacks.
+    Stage(StageParams),
+}
+
+impl Mechanics {
+    /// Which device.
+    pub fn kind(&self) -> DeviceKind {
+        match self {
+            Mechanics::Tripod(_) => DeviceKind::Tripod,
+            Mechanics::Stage(_) => DeviceKind::Stage,
+        }
+    }
+
+    /// The 1-D friction system with prescribed tip motion.
+    pub fn system(&self) -> FrictionSystem {
+        match self {
+            Mechanics::Tripod(p) => stepper_system(p),
+            Mechanics::Stage(p) => stage_system(p),
+        }
+    }
+
+    /// Track tilt θ, rad.
+    pub fn tilt(&self) -> f64 {
+        match self {
+            Mechanics::Tripod(p) => p.tilt,
+            Mechanics::Stage(p) => p.tilt,
+        }
+    }
+
+    /// Kinetic and static friction coefficients (μ_k, μ_s).
+    pub fn friction(&self) -> (f64, f64) {
+        match self {
+            Mechanics::Tripod(p) => (p.mu_k, p.mu_s),
+            Mechanics::Stage(p) => (p.mu_k, p.mu_s),
+        }
+    }
+}
+
+/// Where the actuators' cross coupling comes from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CouplingSource {
+    /// No coupling (the tripod's one signal, or κ = 0).
+    None,
+    /// Inertial coupling `[κ₁₂, κ₂₁]` (`voltage.coupling`).
+    Inertial([f64; 2]),
+    /// A measured table (`voltage.frf`).
+    Measured {
+        /// The file, resolved against the scene file.
+        file: PathBuf,
+        /// As the scene names it (for reports).
+        name: String,
+    },
+}
+
+/// The actuators as a linear plant, one tip per signal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Actuators {
+    /// Each signal's modal tip.
+    pub tips: Vec<TipModel>,
+    /// Cross coupling.
+    pub coupling: CouplingSource,
+}
+
+/// What stands between the amplifier's command and the actuator: signal 2
+/// late by `phase_error` periods, and the amplifier's output limits.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Playback {
+    /// Delay of signal 2, periods.
+    pub phase_error: f64,
+    /// Amplifier output limits `[low, high]`, V.
+    pub amplifier_limit: Option<[f64; 2]>,
+}
+
+/// One plant: everything the reduced-order device is built from.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    /// Mechanics with prescribed tips (drive and phase included).
+    pub mechanics: Mechanics,
+    /// Tip mode of each contact of the reduced-order model.
+    pub rom_tips: Vec<TipMode>,
+    /// Each signal's tip dynamics, voltage gain included.
+    pub tips: Vec<TipModel>,
+    /// The actuators as the coupling model sees them (natural frequencies
+    /// and coupling of this plant, gains nominal).
+    pub actuators: Actuators,
+    /// Amplifier delay and limits.
+    pub playback: Playback,
+    /// Phase of signal 2 as built, periods.
+    pub phase: f64,
+}
+
+impl Plant {
+    /// Which device.
+    pub fn kind(&self) -> DeviceKind {
+        self.mechanics.kind()
+    }
+
+    /// Tip dynamics on signal index `signal` (the tripod's three legs share
+    /// one signal and one model).
+    pub fn tip_model(&self, signal: usize) -> TipModel {
+        self.tips[signal.min(self.tips.len() - 1)]
+    }
+
+    /// Whether any reduced-order tip is voltage-driven.
+    pub fn voltage_driven(&self) -> bool {
+        self.rom_tips.contains(&TipMode::Voltage)
+    }
+}
+
+/// The device as designed and as built.
+#[derive(Clone, Debug)]
+pub struct DevicePlan {
+    /// The nominal plant: what the feedforward is designed for.
+    pub nominal: Plant,
+    /// The plant with its `[imperfections]`: what is simulated.
+    pub built: Plant,
+    /// The device's tip mode (`tripod.tip` / `stage.tip`), the default of
+    /// every engine actuator.
+    pub tip: TipMode,
+    /// Centre-of-mass shift [x, y] of the moving body, m (3-D; model B
+    /// takes y).
+    pub com_offset: [f64; 2],
+    /// Height error of each tip sphere, m (3-D only).
+    pub sphere_height: Option<Vec<f64>>,
+}
+
+impl DevicePlan {
+    /// Which device.
+    pub fn kind(&self) -> DeviceKind {
+        self.nominal.kind()
+    }
+}
+
+/// Resolve the device of `scene` (read from `path`).
+pub fn resolve(scene: &Scene, path: &Path) -> Result<DevicePlan, PlanError> {
+    let m = &scene.imperfections;
+    Ok(DevicePlan {
+        nominal: nominal_plant(scene, path)?,
+        built: built_plant(scene, path)?,
+        tip: device_tip(scene),
+        com_offset: m.com_offset,
+        sphere_height: m.sphere_height.clone(),
+    })
+}
+
+/// The plant as designed: the scene without the imperfections of its
+/// actuators and amplifier. The mass distribution (`com_offset`) is kept:
+/// model B's steady loads, from which `V_friction` is designed, and the
+/// held-on-track check see the body as built.
+fn nominal_plant(scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
+    let mut nominal = scene.clone();
+    nominal.imperfections = crate::scene::Imperfections {
+        com_offset: scene.imperfections.com_offset,
+        ..Default::default()
+    };
+    built_plant(&nominal, path)
+}
+
+/// The plant as built: the natural frequency and voltage gain of each
+/// actuator and the coupling changed by `[imperfections]`, and for
+/// prescribed tips the phase error added to the drive's phase (voltage
+/// tips get it as a late signal 2, see [`Playback`]).
+pub fn built_plant(scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
+    let m = &scene.imperfections;
+    let rom_tips = rom_tip_modes(scene);
+    let drive = drive::resolve(scene)?;
+    let phase = if rom_tips.contains(&TipMode::Voltage) || m.phase_error == 0.0 {
+        drive.phase
+    } else {
+        (drive.phase + m.phase_error).rem_euclid(1.0)
+    };
+    Ok(Plant {
+        mechanics: mechanics(scene, drive.waveform, phase, m.com_offset[1]),
+        tips: tip_models(scene, m.gain),
+        actuators: Actuators {
+            tips: tip_models(scene, [1.0, 1.0]),
+            coupling: coupling(scene, path),
+        },
+        rom_tips,
+        phase,
+        playback: Playback {
+            phase_error: m.phase_error,
+            amplifier_limit: m.amplifier_limit,
+        },
+    })
+}
+
+/// Model A or B of the scene, signal 2 at `phase`, the centre of mass
+/// `com_offset_y` off centre (model B).
+fn mechanics(
+    scene: &Scene,
+    drive: crate::waveform::Waveform,
+    phase: f64,
+    com_offset_y: f64,
+) -> Mechanics {
+    let (f, t) = (&scene.friction, &scene.track);
+    match scene.device {
+        DeviceKind::Tripod => Mechanics::Tripod(StepperParams {
+            total_mass: scene.tripod.total_mass,
+            mu_k: f.mu_k,
+            mu_s: f.mu_s,
+            tilt: t.tilt,
+            drive,
+        }),
+        DeviceKind::Stage => Mechanics::Stage(StageParams {
+            mass: scene.stage.mass,
+            mu_k: f.mu_k,
+            mu_s: f.mu_s,
+            tilt: t.tilt,
+            contact_angle: scene.stage.contact_angle,
+            preload: scene.stage.preload,
+            com_offset_y,
+            stack_spacing: scene.stage.stack_spacing,
+            friction_scale: super::engine::friction_scale(scene)
+                .and_then(|s| Some([*s.first()?, *s.get(1)?]))
+                .unwrap_or([1.0, 1.0]),
+            drive,
+            phase,
+        }),
+    }
+}
+
+/// Each signal's tip model: the tripod's bimorph leg (MODEL §3) or the two
+/// stacks (MODEL §4), natural frequencies scaled by
+/// `imperfections.omega_scale` and voltage gains by `gain`.
+fn tip_models(scene: &Scene, gain: [f64; 2]) -> Vec<TipModel> {
+    let scale = scene.imperfections.omega_scale;
+    match scene.device {
+        DeviceKind::Tripod => {
+            let l = &scene.tripod.leg;
+            vec![TipModel {
+                omega: l.omega * scale[0],
+                zeta: l.zeta,
+                accel_gain: l.k1,
+                force_gain: l.k2,
+                voltage_gain: l.k3 * gain[0],
+            }]
+        }
+        DeviceKind::Stage => {
+            let s = &scene.stage.stack;
+            (0..2)
+                .map(|i| {
+                    let omega = s.omega[i] * scale[i];
+                    TipModel {
+                        omega,
+                        zeta: s.zeta,
+                        accel_gain: 0.0,
+                        force_gain: s.force_gain,
+                        // One shared dc_gain in the schema: the mismatch
+                        // enters through each stack's gain.
+                        voltage_gain: s.dc_gain * omega * omega * gain[i],
+                    }
+                })
+                .collect()
+        }
+    }
+}
+
+/// The coupling of the stage's stacks: a measured table (`voltage.frf`),
+/// else `voltage.coupling` plus `imperfections.coupling`.
+fn coupling(scene: &Scene, path: &Path) -> CouplingSource {
+    let v = &scene.voltage;
+    let m = &scene.imperfections;
+    let k = [v.coupling[0] + m.coupling[0], v.coupling[1] + m.coupling[1]];
+    match (scene.device, &v.frf) {
+        (DeviceKind::Tripod, _) => CouplingSource::None,
+        (DeviceKind::Stage, Some(f)) => CouplingSource::Measured {
+            file: Plan::relative(path, f),
+            name: f.clone(),
+        },
+        (DeviceKind::Stage, None) if k == [0.0, 0.0] => CouplingSource::None,
+        (DeviceKind::Stage, None) => CouplingSource::Inertial(k),
+    }
+}
+
+/// The tip mode of each contact of the reduced-order model: the tripod's
+/// lumped legs follow `tripod.tip`; each of the stage's stacks follows
+/// `engine.tips` where the scene sets it, else `stage.tip`.
+fn rom_tip_modes(scene: &Scene) -> Vec<TipMode> {
+    match scene.device {
+        DeviceKind::Tripod => vec![device_tip(scene)],
+        DeviceKind::Stage => super::engine::tip_modes(scene)
+            .filter(|t| t.len() == 2)
+            .unwrap_or(vec![device_tip(scene); 2]),
+    }
+}
+
+/// `tripod.tip` or `stage.tip`.
+fn device_tip(scene: &Scene) -> TipMode {
+    match scene.device {
+        DeviceKind::Tripod => scene.tripod.tip,
+        DeviceKind::Stage => scene.stage.tip,
+    }
+}

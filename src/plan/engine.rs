@@ -1,0 +1,190 @@
+//! `[engine]`: the URDF model, the driven joints and their signals, tip
+//! modes and wear, the solver, and gravity on the tilted, rolled track.
+
+use super::{DevicePlan, DrivePlan, Mechanics, Plan};
+use crate::engine::SolverSettings;
+use crate::rom::GRAVITY;
+use crate::scene::{DeviceKind, Scene, TipMode};
+use std::path::{Path, PathBuf};
+
+/// One driven joint of the 3-D model.
+#[derive(Clone, Debug)]
+pub struct ActuatorPlan {
+    /// Prismatic joint name in the URDF.
+    pub joint: String,
+    /// Signal index (0-based) that drives it.
+    pub signal: usize,
+    /// Kinematic (follows `drive`) or voltage-driven.
+    pub tip: TipMode,
+    /// Tip deflection waveform as built (signal 2 at the built phase), m.
+    pub drive: crate::waveform::Waveform,
+    /// Multiplies μ_s and μ_k at this tip's contacts (1 = new).
+    pub friction_scale: f64,
+    /// Multiplies the radius of this tip's spheres (1 = new).
+    pub radius_scale: f64,
+}
+
+/// The 3-D run as the scene describes it (the URDF is loaded and the
+/// voltages computed by the job).
+#[derive(Clone, Debug)]
+pub struct EnginePlan {
+    /// The URDF file, resolved against the scene file.
+    pub model: PathBuf,
+    /// Driven joints.
+    pub actuators: Vec<ActuatorPlan>,
+    /// Kinetic and static friction coefficients at the tips.
+    pub mu_k: f64,
+    /// Static friction coefficient.
+    pub mu_s: f64,
+    /// Gravity in the device frame, m/s².
+    pub gravity: [f64; 3],
+    /// Groove flank angle (the stage), rad.
+    pub contact_angle: Option<f64>,
+    /// Extra point mass on the moving body and its offset: kg, m.
+    pub payload: Option<(f64, [f64; 3])>,
+    /// Centre-of-mass shift of the moving body [x, y], m.
+    pub com_offset: [f64; 2],
+    /// Height error of each tip sphere, m.
+    pub sphere_height: Option<Vec<f64>>,
+    /// Preload spring force on each actuator, N.
+    pub preload: Option<Vec<f64>>,
+    /// Settling time before the drive starts, s.
+    pub settle_time: f64,
+    /// Driven periods.
+    pub cycles: usize,
+    /// Solver settings (base step, iterations, contact spring, event location).
+    pub solver: SolverSettings,
+    /// Record every n-th step for the recording.
+    pub log_every: usize,
+    /// Build the engine's own Poincaré maps.
+    pub poincare: bool,
+}
+
+impl EnginePlan {
+    /// Driven time, s.
+    pub fn duration(&self, drive: &DrivePlan) -> f64 {
+        self.cycles as f64 / drive.frequency
+    }
+
+    /// Tip mode of each actuator.
+    pub fn tip_modes(&self) -> Vec<TipMode> {
+        self.actuators.iter().map(|a| a.tip).collect()
+    }
+
+    /// Whether any tip is voltage-driven.
+    pub fn voltage_driven(&self) -> bool {
+        self.actuators.iter().any(|a| a.tip == TipMode::Voltage)
+    }
+}
+
+/// `engine.friction_scale` (read here for the engine and model B alike).
+pub(super) fn friction_scale(scene: &Scene) -> Option<&Vec<f64>> {
+    scene.engine.as_ref()?.friction_scale.as_ref()
+}
+
+/// `engine.tips` (read here for the engine and model B alike).
+pub(super) fn tip_modes(scene: &Scene) -> Option<Vec<TipMode>> {
+    scene.engine.as_ref()?.tips.clone()
+}
+
+/// Resolve the `[engine]` section (`None` without one) for the device and
+/// drive already resolved: friction, tilt, groove, preload and the built
+/// phase come from the device's mechanics, not from the scene again.
+pub fn resolve(
+    scene: &Scene,
+    path: &Path,
+    drive: &DrivePlan,
+    device: &DevicePlan,
+) -> Option<EnginePlan> {
+    let e = scene.engine.as_ref()?;
+    let mechanics = &device.built.mechanics;
+    let phase = device.built.phase;
+    let modes = tip_modes(scene).unwrap_or(vec![device.tip; e.actuators.len()]);
+    let actuators = e
+        .actuators
+        .iter()
+        .enumerate()
+        .map(|(i, joint)| {
+            let signal = match (&e.signals, scene.device) {
+                (Some(s), _) => s[i] as usize - 1,
+                (None, DeviceKind::Tripod) => 0,
+                (None, DeviceKind::Stage) => i,
+            };
+            ActuatorPlan {
+                joint: joint.clone(),
+                signal,
+                tip: modes[i],
+                drive: if signal == 1 {
+                    drive.waveform.with_phase(phase)
+                } else {
+                    drive.waveform
+                },
+                friction_scale: friction_scale(scene).map_or(1.0, |f| f[i]),
+                radius_scale: e.radius_scale.as_ref().map_or(1.0, |r| r[i]),
+            }
+        })
+        .collect();
+    let (mu_k, mu_s) = mechanics.friction();
+    Some(EnginePlan {
+        model: Plan::relative(path, &e.model),
+        actuators,
+        mu_k,
+        mu_s,
+        gravity: gravity(mechanics.tilt(), scene.track.roll),
+        contact_angle: match mechanics {
+            Mechanics::Stage(p) => Some(p.contact_angle),
+            Mechanics::Tripod(_) => None,
+        },
+        payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
+        com_offset: device.com_offset,
+        sphere_height: device.sphere_height.clone(),
+        preload: preload_forces(mechanics),
+        settle_time: e.settle_time,
+        cycles: e.cycles,
+        solver: SolverSettings {
+            dt: base_step(e.dt, e.event_location(), drive.frequency),
+            iterations: e.solver_iterations,
+            contact_frequency: e.contact_frequency,
+            contact_damping: e.contact_damping,
+            prediction_distance: e.prediction_distance,
+            min_dt: e.event_location(),
+        },
+        log_every: e.log_every,
+        poincare: e.poincare,
+    })
+}
+
+/// Gravity in the device frame of a track raised toward +y by `tilt` and
+/// toward +x by `roll` (a unit vector times g), m/s².
+fn gravity(tilt: f64, roll: f64) -> [f64; 3] {
+    [
+        -GRAVITY * roll.sin() * tilt.cos(),
+        -GRAVITY * tilt.sin(),
+        -GRAVITY * roll.cos() * tilt.cos(),
+    ]
+}
+
+/// The engine's base step, s: `engine.dt`, or with event location the
+/// longest step ≤ `engine.dt` that divides the drive period. (The series
+/// and its cycles are read on the base-step grid; at T/200 a period that is
+/// not a whole number of steps is off by < 0.25 %, but at the long base
+/// steps event location allows — 71.4 per period for the tripod at 140 Hz
+/// and 1e-4 s — the cycles would drift through the drive.)
+pub fn base_step(dt: f64, min_dt: Option<f64>, frequency: f64) -> f64 {
+    let period = 1.0 / frequency;
+    match min_dt {
+        Some(_) => period / (period / dt * (1.0 - 1e-12)).ceil(),
+        None => dt,
+    }
+}
+
+/// The stage's preload springs: `stage.preload` is the vertical load on each
+/// actuator (as in model B); the stage's weight (`stage.mass`, as in model B
+/// and the URDF) supplies `M g cos θ / 2` of it, a spring the rest.
+fn preload_forces(mechanics: &Mechanics) -> Option<Vec<f64>> {
+    let Mechanics::Stage(p) = mechanics else {
+        return None;
+    };
+    let share = 0.5 * p.mass * GRAVITY * p.tilt.cos();
+    Some(p.preload?.iter().map(|l| l - share).collect())
+}

@@ -1,0 +1,40 @@
+//! An experiment's conditions as scenes: each point's `--set`s (and the
+//! fitted values) applied to the experiment's scene, the model variant's
+//! edit, validation, and resolution into a plan that
+//! [`crate::job::lab::predict_point`] runs. Calibration and validation both
+//! call [`predict`].
+
+use crate::experiment::{EngineKind, Experiment};
+use crate::job::lab::{predict_point, PointPrediction, Readings};
+use crate::job::JobError;
+use crate::plan::Plan;
+use crate::scene::{load_scene, Scene};
+use std::path::Path;
+
+/// How a scene is changed before it runs (a model variant).
+pub type SceneEdit<'a> = &'a (dyn Fn(&mut Scene) + Sync);
+
+/// Run every point of `exp` with `engine`, the extra `sets` (e.g. fitted
+/// values) and `edit` applied, and predict its measured numbers.
+pub fn predict(
+    exp: &Experiment,
+    engine: EngineKind,
+    scene_path: &Path,
+    sets: &[String],
+    edit: SceneEdit,
+    readings: Readings,
+) -> Result<Vec<PointPrediction>, JobError> {
+    use rayon::prelude::*;
+    (0..exp.file.points.len())
+        .into_par_iter()
+        .map(|i| {
+            let mut all = exp.sets(i);
+            all.extend(sets.iter().cloned());
+            let mut scene = load_scene(scene_path, &all)?;
+            edit(&mut scene);
+            scene.validate(scene_path)?;
+            let plan = Plan::resolve(&scene, scene_path)?;
+            predict_point(exp, i, &plan, engine, readings)
+        })
+        .collect()
+}
