@@ -32,7 +32,7 @@ fn one_cycle_with(name: &str, overrides: &[&str]) -> (Scene, PathBuf, EngineSetu
     sets.extend(overrides.iter().map(|s| s.to_string()));
     let scene = load_scene(&path, &sets).unwrap();
     let mut setup = engine_setup(&plan_of(&scene, &path)).unwrap();
-    setup.duration = 1.0 / scene.drive.frequency;
+    setup.world.duration = 1.0 / scene.drive.frequency;
     (scene, path, setup)
 }
 
@@ -118,7 +118,7 @@ fn print_accuracy(name: &str, label: &str, overrides: &[&str]) {
         "accuracy {name} {label}: v̄ {:+.3} % p2p velocity {:+.3} % against the ROM (per cycle: {} steps)",
         100.0 * err("mean_velocity"),
         100.0 * err("p2p_velocity"),
-        (report.setup.duration / report.setup.solver.dt).round() as usize
+        (report.setup.world.duration / report.setup.world.solver.dt).round() as usize
             / scene.engine.as_ref().map_or(1, |e| e.cycles)
     );
 }
@@ -126,7 +126,7 @@ fn print_accuracy(name: &str, label: &str, overrides: &[&str]) {
 fn engine(c: &mut Criterion) {
     for name in ["tripod.toml", "stage.toml"] {
         let (scene, path, setup) = one_cycle(name);
-        let steps = (setup.duration / setup.solver.dt).round();
+        let steps = (setup.world.duration / setup.world.solver.dt).round();
         let (device, _) = device(&plan_of(&scene, &path)).unwrap();
         let mut group = c.benchmark_group(format!("one_cycle/{}", name.trim_end_matches(".toml")));
         group.sample_size(10);
@@ -138,7 +138,7 @@ fn engine(c: &mut Criterion) {
             b.iter(|| {
                 black_box(
                     device
-                        .simulate(0.0, setup.duration, 0.0, None)
+                        .simulate(0.0, setup.world.duration, 0.0, None)
                         .unwrap()
                         .segments
                         .len(),

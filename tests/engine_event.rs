@@ -41,7 +41,7 @@ fn rom_switch_phases(name: &str) -> Vec<f64> {
 
 /// Times within the cycle of the engine's switches in its last cycle.
 fn engine_switch_phases(r: &EngineReport, period: f64) -> Vec<f64> {
-    let last = r.setup.duration - period;
+    let last = r.setup.world.duration - period;
     r.run
         .switches
         .iter()
@@ -112,7 +112,7 @@ fn located_switches_fall_where_the_rom_switches() {
         ("stage.toml", STAGE_EVENTS, 0.002),
     ] {
         let r = run(name, &sets);
-        let dt = r.setup.solver.dt;
+        let dt = r.setup.world.solver.dt;
         let worst = worst_switch_distance(
             &rom_switch_phases(name),
             &engine_switch_phases(&r, period),

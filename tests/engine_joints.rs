@@ -1,7 +1,7 @@
 //! Articulated joints in the engine: a URDF compound pendulum swings with
 //! the period of rigid-body mechanics, and revolute limits hold.
 
-use piezostep::engine::{run_engine, EngineSetup, SolverSettings};
+use piezostep::engine::{run_engine, EngineSetup, SolverSettings, WorldSettings};
 use piezostep::model::parse_urdf;
 use piezostep::rom::GRAVITY;
 use std::path::Path;
@@ -26,25 +26,27 @@ fn pendulum(joint: &str, limits: &str) -> EngineSetup {
     EngineSetup {
         description: parse_urdf(&urdf, Path::new("pendulum.urdf")).unwrap(),
         actuators: vec![],
-        mu_k: 0.4,
-        mu_s: 0.6,
-        gravity: [0.0, 0.0, -GRAVITY],
         track: false,
-        contact_angle: None,
-        payload: None,
-        com_offset: [0.0, 0.0],
-        sphere_height: None,
-        preload: None,
-        settle_time: 0.0,
-        release: false,
-        duration: 3.0,
-        solver: SolverSettings {
-            dt: 1e-4,
-            iterations: 4,
-            contact_frequency: 3000.0,
-            contact_damping: 1.0,
-            prediction_distance: 1e-4,
-            min_dt: None,
+        world: WorldSettings {
+            mu_k: 0.4,
+            mu_s: 0.6,
+            gravity: [0.0, 0.0, -GRAVITY],
+            contact_angle: None,
+            payload: None,
+            com_offset: [0.0, 0.0],
+            sphere_height: None,
+            preload: None,
+            settle_time: 0.0,
+            release: false,
+            duration: 3.0,
+            solver: SolverSettings {
+                dt: 1e-4,
+                iterations: 4,
+                contact_frequency: 3000.0,
+                contact_damping: 1.0,
+                prediction_distance: 1e-4,
+                min_dt: None,
+            },
         },
     }
 }
@@ -183,9 +185,9 @@ fn resting_block(geometry: &str, dir: &Path) -> Result<f64, String> {
     let mut setup = pendulum("continuous", "");
     setup.description = description;
     setup.track = true;
-    setup.duration = 0.05;
-    setup.settle_time = 0.02;
-    setup.solver.dt = 1e-5;
+    setup.world.duration = 0.05;
+    setup.world.settle_time = 0.02;
+    setup.world.solver.dt = 1e-5;
     let run = run_engine(&setup, 100, |_| {}).map_err(|e| e.to_string())?;
     Ok(run.records.last().unwrap().position[2])
 }

@@ -23,17 +23,6 @@ fn the_scene_key_reference_is_current() {
     );
 }
 
-fn scene_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            scene_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "toml") {
-            out.push(p);
-        }
-    }
-}
-
 #[test]
 fn every_key_of_every_shipped_scene_is_in_the_reference() {
     let documented: Vec<String> = piezostep::scene::key_rows()
@@ -41,8 +30,7 @@ fn every_key_of_every_shipped_scene_is_in_the_reference() {
         .flat_map(|(_, rows)| rows)
         .map(|r| r.key)
         .collect();
-    let mut files = Vec::new();
-    scene_files(&repo().join("scenes"), &mut files);
+    let files = common::files_with_extension(&repo().join("scenes"), "toml");
     assert!(files.len() >= 10, "shipped scenes not found");
     let mut missing = Vec::new();
     let mut seen = 0;

@@ -2,7 +2,10 @@
 //! junction (`src/plan/`), and nothing below it sees a `Scene`
 //! (ARCHITECTURE "One junction"; issue 13).
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::files_with_extension;
+use std::path::Path;
 
 /// Where a `Scene` may appear: the scene files themselves, the junction,
 /// and the layers above it that edit scenes (studies) or load them (CLI).
@@ -11,17 +14,6 @@ const ABOVE_OR_AT_JUNCTION: [&str; 4] = ["src/scene/", "src/plan/", "src/study/"
 /// What code below the junction may take from `crate::scene`: vocabulary
 /// (enums naming a choice) and the error type, never a section.
 const VOCABULARY: [&str; 4] = ["DeviceKind", "TipMode", "InputName", "SceneError"];
-
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.is_dir() {
-            rust_files(&path, out);
-        } else if path.extension().is_some_and(|e| e == "rs") {
-            out.push(path);
-        }
-    }
-}
 
 /// The code of a line: without its `//` comment (doc comments included).
 fn code(line: &str) -> &str {
@@ -104,9 +96,7 @@ fn the_checker_finds_a_scene_in_code_and_not_in_comments() {
 #[test]
 fn a_scene_is_read_only_at_the_junction_and_above_it() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files = Vec::new();
-    rust_files(&root.join("src"), &mut files);
-    files.sort();
+    let files = files_with_extension(&root.join("src"), "rs");
     let mut checked = 0;
     let mut report = Vec::new();
     for file in &files {
@@ -136,8 +126,7 @@ fn a_scene_is_read_only_at_the_junction_and_above_it() {
 fn the_jobs_take_plans() {
     // Every job module works on a plan: each names `Plan`.
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/job");
-    let mut files = Vec::new();
-    rust_files(&root, &mut files);
+    let files = files_with_extension(&root, "rs");
     assert!(files.len() >= 6);
     for file in files {
         let text = std::fs::read_to_string(&file).unwrap();

@@ -342,7 +342,7 @@ impl TipDrives {
                     .iter()
                     .map(|&i| {
                         let scale = setup.actuators[world.driven[i].actuator].friction_scale;
-                        setup.mu_s * scale * samples[i].normal_force
+                        setup.world.mu_s * scale * samples[i].normal_force
                     })
                     .sum();
                 if needed.abs() > limit {
@@ -489,7 +489,7 @@ fn group_force(
     axis: Vector,
 ) -> (f64, f64) {
     let mass = world.bodies[world.moving].mass();
-    let total = mass * (moving_accel - Vector::from(setup.gravity)).dot(axis);
+    let total = mass * (moving_accel - Vector::from(setup.world.gravity)).dot(axis);
     let mut others = 0.0;
     let mut sign = 1.0;
     for (i, d) in world.driven.iter().enumerate() {
@@ -532,7 +532,7 @@ fn contact_force(
         return Vector::from(s.friction).dot(axis);
     }
     let scale = setup.actuators[world.driven[i].actuator].friction_scale;
-    -setup.mu_k * scale * s.normal_force * sliding.normalize().dot(axis)
+    -setup.world.mu_k * scale * s.normal_force * sliding.normalize().dot(axis)
 }
 
 /// Friction force on each actuator's tip along its axis, N: kinetic for
@@ -549,7 +549,7 @@ fn tip_forces(
     let n = setup.actuators.len();
     let body = &world.bodies[world.moving];
     let mass = body.mass();
-    let gravity = Vector::from(setup.gravity);
+    let gravity = Vector::from(setup.world.gravity);
     // Force on the moving body from actuator a's contacts, along a's axis,
     // and the sign that turns it into the force on a's tip.
     let mut on_body = vec![0.0; n];

@@ -97,7 +97,7 @@ pub fn geometry_pose(setup: &EngineSetup, name: &str, g: &Geometry) -> Isometry3
         "groove_right" => 1.0,
         _ => return g.pose,
     };
-    match (setup.contact_angle, &g.shape) {
+    match (setup.world.contact_angle, &g.shape) {
         (Some(gamma), Shape::Cuboid(h)) => flank_pose(gamma, side, h.x, h.z),
         _ => g.pose,
     }
@@ -348,7 +348,7 @@ fn mesh_shape(
 /// frame's z by its height error. The list must name every tip sphere, and
 /// an error must stay below the sphere's radius.
 fn raise_spheres(setup: &EngineSetup, pieces: &mut [Piece], file: &str) -> Result<(), BuildError> {
-    let Some(heights) = &setup.sphere_height else {
+    let Some(heights) = &setup.world.sphere_height else {
         return Ok(());
     };
     let mut spheres: Vec<usize> = (0..pieces.len())
@@ -469,10 +469,10 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             };
             let mut mass = *mass;
             if !p.fixed {
-                let [x, y] = setup.com_offset;
+                let [x, y] = setup.world.com_offset;
                 mass.local_com += Vector::new(x, y, 0.0);
             }
-            if let (false, Some((m, offset))) = (p.fixed, setup.payload) {
+            if let (false, Some((m, offset))) = (p.fixed, setup.world.payload) {
                 let com = mass.local_com + Vector::new(offset[0], offset[1], offset[2]);
                 mass += MassProperties::new(com, m, Vector::ZERO);
             }
@@ -495,7 +495,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
         let builder = ColliderBuilder::new(shape)
             .position(to_pose(&local))
             .density(0.0)
-            .friction(setup.mu_k)
+            .friction(setup.world.mu_k)
             .restitution(0.0)
             .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
         let handle = colliders.insert_with_parent(builder, handles[b], &mut bodies);
@@ -510,7 +510,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
         }
     }
     if setup.track {
-        add_track(&mut bodies, &mut colliders, setup.mu_k);
+        add_track(&mut bodies, &mut colliders, setup.world.mu_k);
     }
     let mut joints = ImpulseJointSet::new();
     for j in &joint_plans {
@@ -570,7 +570,7 @@ fn place_moving_body(setup: &EngineSetup, plans: &mut [BodyPlan], moving: usize,
         plans[moving].pose.translation.vector.z -= low;
         return;
     }
-    let Some(gamma) = setup.contact_angle else {
+    let Some(gamma) = setup.world.contact_angle else {
         return;
     };
     // Each driven sphere needs the apex at z = z_c − (d cos γ − r)/sin γ to

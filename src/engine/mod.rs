@@ -68,15 +68,23 @@ pub struct EngineSetup {
     pub description: DeviceDescription,
     /// Driven joints.
     pub actuators: Vec<Actuator>,
+    /// Add a flat fixed track under the lowest geometry (a free-standing
+    /// device such as the tripod); `false` when the URDF has a `world` link.
+    pub track: bool,
+    /// Friction, gravity, imperfections, timing and solver.
+    pub world: WorldSettings,
+}
+
+/// The world the device runs in: everything of a setup but the model and
+/// its actuators.
+#[derive(Clone, Debug)]
+pub struct WorldSettings {
     /// Kinetic friction coefficient at the tip contacts.
     pub mu_k: f64,
     /// Static friction coefficient at the tip contacts.
     pub mu_s: f64,
     /// Gravity in the device frame, m/s² (tilt rotates it).
     pub gravity: [f64; 3],
-    /// Add a flat fixed track under the lowest geometry (a free-standing
-    /// device such as the tripod); `false` when the URDF has a `world` link.
-    pub track: bool,
     /// Rebuild the groove flanks (`groove_left`, `groove_right`) at this
     /// contact angle, rad.
     pub contact_angle: Option<f64>,

@@ -123,7 +123,7 @@ fn steady_sections<'a>(
 ) -> Result<Vec<(f64, Stepper<'a>)>, EngineError> {
     let mut stepper = Stepper::new(setup)?;
     stepper.settle();
-    let last_cycle = (setup.duration / period).round().max(1.0) - 1.0;
+    let last_cycle = (setup.world.duration / period).round().max(1.0) - 1.0;
     let mut times: Vec<(usize, f64)> = offsets
         .iter()
         .enumerate()

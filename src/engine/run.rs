@@ -112,7 +112,7 @@ impl EngineRun {
 ///   recycling (the contact points follow µm motion exactly);
 /// - bodies never sleep (a sticking body is at rest relative to a moving tip).
 pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
-    let s = &setup.solver;
+    let s = &setup.world.solver;
     let springs = SpringCoefficients::new(s.contact_frequency, s.contact_damping);
     IntegrationParameters {
         dt: s.dt,
@@ -174,8 +174,8 @@ pub fn run_engine(
     let settled: [f64; 3] = stepper.world.bodies[stepper.world.moving]
         .center_of_mass()
         .into();
-    let dt = setup.solver.dt;
-    let steps = (setup.duration / dt).round() as usize;
+    let dt = setup.world.solver.dt;
+    let steps = (setup.world.duration / dt).round() as usize;
     let mut records = Vec::with_capacity(steps + 1);
     records.push(record(&stepper.world, 0.0));
     let mut frames = vec![frame(&stepper.world, 0, &stepper.last)];
@@ -262,10 +262,18 @@ impl<'a> Stepper<'a> {
         let mut world = build_world(setup)?;
         apply_preload(setup, &mut world);
         let params = integration_parameters(setup);
-        let gravity = Vector::new(setup.gravity[0], setup.gravity[1], setup.gravity[2]);
+        let gravity = Vector::new(
+            setup.world.gravity[0],
+            setup.world.gravity[1],
+            setup.world.gravity[2],
+        );
         let hooks = TipHooks::new(&world.driven.iter().map(|d| d.collider).collect::<Vec<_>>());
         let n = world.driven.len();
-        let tracker = ContactTracker::new(n, 0.5 * setup.mu_k * gravity.length(), setup.solver.dt);
+        let tracker = ContactTracker::new(
+            n,
+            0.5 * setup.world.mu_k * gravity.length(),
+            setup.world.solver.dt,
+        );
         Ok(Stepper {
             setup,
             world,
@@ -289,7 +297,7 @@ impl<'a> Stepper<'a> {
     pub(super) fn settle(&mut self) {
         let setup = self.setup;
         let g = self.gravity.length();
-        let settle_steps = (setup.settle_time / setup.solver.dt).round() as usize;
+        let settle_steps = (setup.world.settle_time / setup.world.solver.dt).round() as usize;
         // Settle with gravity along the track normal for the first half, then
         // turn it smoothly to the tilted direction: a device put down on an
         // incline has loaded contacts before the downhill pull acts on it.
@@ -299,14 +307,15 @@ impl<'a> Stepper<'a> {
         let normal = Vector::new(0.0, 0.0, -g);
         let gravity = self.gravity;
         let settle_gravity = |k: usize| -> Vector {
-            if setup.release {
+            if setup.world.release {
                 return normal;
             }
             let s = ((2.0 * k as f64 / settle_steps.max(1) as f64) - 1.0).clamp(0.0, 1.0);
             let s = s * s * (3.0 - 2.0 * s);
             (normal * (1.0 - s) + gravity * s).normalize() * g
         };
-        let level = setup.release || (setup.gravity[0] == 0.0 && setup.gravity[1] == 0.0);
+        let level =
+            setup.world.release || (setup.world.gravity[0] == 0.0 && setup.world.gravity[1] == 0.0);
         let at_rest = vec![0.0; setup.actuators.len()];
         for k in 0..settle_steps {
             let w = &self.world;
@@ -345,7 +354,7 @@ impl<'a> Stepper<'a> {
     /// as a step.
     pub(super) fn advance(&mut self, t0: f64, t1: f64) {
         self.stick_time.iter_mut().for_each(|s| *s = 0.0);
-        let Some(floor) = self.setup.solver.min_dt else {
+        let Some(floor) = self.setup.world.solver.min_dt else {
             let before = self.tracker.states().to_vec();
             self.step(t1, t1 - t0);
             self.counts.taken += 1;
@@ -424,7 +433,7 @@ impl<'a> Stepper<'a> {
     /// with a shorter first or last step where `t0` or `t1` falls between
     /// grid points.
     pub(super) fn drive_between(&mut self, t0: f64, t1: f64) {
-        let dt = self.setup.solver.dt;
+        let dt = self.setup.world.solver.dt;
         let mut t = t0;
         while t1 - t > 1e-9 * dt {
             let next = ((t / dt + 1e-9).floor() + 1.0) * dt;
@@ -584,7 +593,9 @@ impl<'a> Stepper<'a> {
 /// Preload springs: constant forces on the moving body above each actuator's
 /// spheres (user forces persist across Rapier steps).
 fn apply_preload(setup: &EngineSetup, world: &mut World) {
-    let Some(forces) = &setup.preload else { return };
+    let Some(forces) = &setup.world.preload else {
+        return;
+    };
     for (a, &f) in forces.iter().enumerate() {
         let points: Vec<Vector> = world
             .driven
@@ -626,9 +637,9 @@ fn tip_contacts(
             let direction = breakaway.or((sliding.length() > 0.0).then(|| sliding.normalize()));
             let slipping = !tracker.sticks(i) && direction.is_some();
             let mu = if slipping {
-                setup.mu_k
+                setup.world.mu_k
             } else {
-                setup.mu_s * margin
+                setup.world.mu_s * margin
             };
             TipContact {
                 velocity: axis * speed,

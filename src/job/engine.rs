@@ -40,10 +40,7 @@ pub fn engine_setup_with_tips(plan: &Plan) -> Result<(EngineSetup, TipsSummary),
         .iter()
         .map(|a| Actuator {
             dynamics: tips.dynamics(plan, a),
-            joint: a.joint.clone(),
-            drive: a.drive,
-            friction_scale: a.friction_scale,
-            radius_scale: a.radius_scale,
+            ..a.actuator.clone()
         })
         .collect();
     let tips_summary = tips.summary(plan);
@@ -51,18 +48,7 @@ pub fn engine_setup_with_tips(plan: &Plan) -> Result<(EngineSetup, TipsSummary),
         track: description.links[description.root].name != "world",
         description,
         actuators,
-        mu_k: e.mu_k,
-        mu_s: e.mu_s,
-        gravity: e.gravity,
-        contact_angle: e.contact_angle,
-        payload: e.payload,
-        com_offset: e.com_offset,
-        sphere_height: e.sphere_height.clone(),
-        preload: e.preload.clone(),
-        settle_time: e.settle_time,
-        release: false,
-        duration: e.duration(&plan.drive),
-        solver: e.solver.clone(),
+        world: e.world.clone(),
     };
     Ok((setup, tips_summary))
 }
@@ -104,7 +90,7 @@ impl TipPlan {
         }
         let set = voltage::plan_inputs(plan, plan.inputs.method)?;
         let period = plan.period();
-        let per_step = (period / e.solver.dt).round().max(1.0) as usize;
+        let per_step = (period / e.world.solver.dt).round().max(1.0) as usize;
         let built = &plan.device.built;
         let played: Vec<SampledSignal> = super::actual_inputs(&built.playback, &set.inputs)
             .iter()
@@ -517,8 +503,8 @@ fn measure_last(plan: &Plan, series: &Series) -> Option<super::measure::Measured
 pub fn release_3d(plan: &Plan, spec: &ReleasePlan) -> Result<Box<dyn Fn(f64) -> f64>, JobError> {
     let spec = *spec;
     let mut setup = engine_setup(plan)?;
-    setup.release = true;
-    setup.duration = spec.duration;
+    setup.world.release = true;
+    setup.world.duration = spec.duration;
     for a in &mut setup.actuators {
         a.drive = plan.drive.still;
         a.dynamics = None;

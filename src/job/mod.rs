@@ -346,8 +346,14 @@ pub fn run_rom(plan: &Plan, mut progress: impl FnMut(&str)) -> Result<RomReport,
     check_held_on_track(plan)?;
     let (device, input) = device(plan)?;
     progress("steady state");
-    // The run from rest is kept whole: settling is measured on it.
-    let (steady, metrics) = steady_metrics(&device, &plan.simulation, Approach::FromRest)?;
+    // The run from rest is kept whole (settling is measured on it) and is
+    // sequential; the sensitivity's perturbed plants need only the nominal
+    // inputs, so they run beside it (the same results either way).
+    let (nominal, perturbed) = rayon::join(
+        || steady_metrics(&device, &plan.simulation, Approach::FromRest),
+        || perturbed_velocities(plan, input.as_deref()),
+    );
+    let (steady, metrics) = nominal?;
     let a = &plan.analysis;
     let (maps, region) = maps(&device, plan, &steady, a.poincare_points, || {
         progress("poincare")
@@ -359,7 +365,7 @@ pub fn run_rom(plan: &Plan, mut progress: impl FnMut(&str)) -> Result<RomReport,
     );
     let worst = maps.iter().map(|m| m.contraction).fold(0.0, f64::max);
     let sticking = analysis::sticking_sets(&steady.trajectory, steady.cycle_start, steady.period);
-    let sensitivity = sensitivity(plan, input.as_deref(), metrics.mean_velocity, &mut progress)?;
+    let sensitivity = sensitivity(plan, &perturbed?, metrics.mean_velocity, &mut progress);
     let measured = measure::measure_rom(plan, &steady, metrics.mean_velocity);
     Ok(RomReport {
         measured,
@@ -393,25 +399,34 @@ fn bounds(plan: &Plan, device: &Device) -> Bounds {
     }
 }
 
-/// e_ss for each of the plan's perturbed plants (± `sensitivity_step` on
-/// each sensitivity key), the input held at its nominal value.
-pub fn sensitivity(
+/// The steady v̄ of each of the plan's perturbed plants (± `sensitivity_step`
+/// on each sensitivity key), the input held at its nominal value, m/s.
+pub fn perturbed_velocities(
     plan: &Plan,
     inputs: Option<&[VoltageInput]>,
-    nominal_velocity: f64,
-    progress: &mut impl FnMut(&str),
-) -> Result<Vec<SensitivityEntry>, JobError> {
-    let cases = &plan.analysis.sensitivity;
+) -> Result<Vec<f64>, JobError> {
     // Each perturbed plant is its own steady state: in parallel (the same
     // results in the same order).
-    let velocities: Vec<f64> = cases
+    plan.analysis
+        .sensitivity
         .par_iter()
         .map(|case| perturbed_velocity(case, inputs))
-        .collect::<Result<_, JobError>>()?;
-    Ok(cases
+        .collect()
+}
+
+/// e_ss of each perturbed plant's steady v̄ (`velocities`, in the plan's
+/// order) against the nominal one.
+pub fn sensitivity(
+    plan: &Plan,
+    velocities: &[f64],
+    nominal_velocity: f64,
+    progress: &mut impl FnMut(&str),
+) -> Vec<SensitivityEntry> {
+    plan.analysis
+        .sensitivity
         .iter()
         .zip(velocities)
-        .map(|(case, mean_velocity)| {
+        .map(|(case, &mean_velocity)| {
             progress("sensitivity");
             SensitivityEntry {
                 key: case.key.clone(),
@@ -420,7 +435,7 @@ pub fn sensitivity(
                 e_ss: analysis::steady_state_error(mean_velocity, nominal_velocity),
             }
         })
-        .collect())
+        .collect()
 }
 
 /// The steady v̄ of a perturbed plant played the nominal plant's

@@ -2,7 +2,7 @@
 //! modes and wear, the solver, and gravity on the tilted, rolled track.
 
 use super::{DevicePlan, DrivePlan, Mechanics, Plan};
-use crate::engine::SolverSettings;
+use crate::engine::{Actuator, SolverSettings, WorldSettings};
 use crate::rom::GRAVITY;
 use crate::scene::{DeviceKind, Scene, TipMode};
 use std::path::{Path, PathBuf};
@@ -10,50 +10,28 @@ use std::path::{Path, PathBuf};
 /// One driven joint of the 3-D model.
 #[derive(Clone, Debug)]
 pub struct ActuatorPlan {
-    /// Prismatic joint name in the URDF.
-    pub joint: String,
+    /// The joint as the engine takes it, kinematic (`dynamics: None`; the
+    /// job adds the voltage-driven tip's dynamics): drive as built (signal
+    /// 2 at the built phase), wear.
+    pub actuator: Actuator,
     /// Signal index (0-based) that drives it.
     pub signal: usize,
-    /// Kinematic (follows `drive`) or voltage-driven.
+    /// Kinematic (follows the drive) or voltage-driven.
     pub tip: TipMode,
-    /// Tip deflection waveform as built (signal 2 at the built phase), m.
-    pub drive: crate::waveform::Waveform,
-    /// Multiplies μ_s and μ_k at this tip's contacts (1 = new).
-    pub friction_scale: f64,
-    /// Multiplies the radius of this tip's spheres (1 = new).
-    pub radius_scale: f64,
 }
 
-/// The 3-D run as the scene describes it (the URDF is loaded and the
-/// voltages computed by the job).
+/// The 3-D run as the scene describes it (the job loads the URDF and
+/// computes the voltages).
 #[derive(Clone, Debug)]
 pub struct EnginePlan {
     /// The URDF file, resolved against the scene file.
     pub model: PathBuf,
     /// Driven joints.
     pub actuators: Vec<ActuatorPlan>,
-    /// Kinetic and static friction coefficients at the tips.
-    pub mu_k: f64,
-    /// Static friction coefficient.
-    pub mu_s: f64,
-    /// Gravity in the device frame, m/s².
-    pub gravity: [f64; 3],
-    /// Groove flank angle (the stage), rad.
-    pub contact_angle: Option<f64>,
-    /// Extra point mass on the moving body and its offset: kg, m.
-    pub payload: Option<(f64, [f64; 3])>,
-    /// Centre-of-mass shift of the moving body [x, y], m.
-    pub com_offset: [f64; 2],
-    /// Height error of each tip sphere, m.
-    pub sphere_height: Option<Vec<f64>>,
-    /// Preload spring force on each actuator, N.
-    pub preload: Option<Vec<f64>>,
-    /// Settling time before the drive starts, s.
-    pub settle_time: f64,
+    /// Friction, gravity of the tilted track, imperfections, timing, solver.
+    pub world: WorldSettings,
     /// Driven periods.
     pub cycles: usize,
-    /// Solver settings (base step, iterations, contact spring, event location).
-    pub solver: SolverSettings,
     /// Record every n-th step for the recording.
     pub log_every: usize,
     /// Build the engine's own Poincaré maps.
@@ -61,11 +39,6 @@ pub struct EnginePlan {
 }
 
 impl EnginePlan {
-    /// Driven time, s.
-    pub fn duration(&self, drive: &DrivePlan) -> f64 {
-        self.cycles as f64 / drive.frequency
-    }
-
     /// Tip mode of each actuator.
     pub fn tip_modes(&self) -> Vec<TipMode> {
         self.actuators.iter().map(|a| a.tip).collect()
@@ -111,16 +84,19 @@ pub fn resolve(
                 (None, DeviceKind::Stage) => i,
             };
             ActuatorPlan {
-                joint: joint.clone(),
+                actuator: Actuator {
+                    joint: joint.clone(),
+                    drive: if signal == 1 {
+                        drive.waveform.with_phase(phase)
+                    } else {
+                        drive.waveform
+                    },
+                    friction_scale: friction_scale(scene).map_or(1.0, |f| f[i]),
+                    radius_scale: e.radius_scale.as_ref().map_or(1.0, |r| r[i]),
+                    dynamics: None,
+                },
                 signal,
                 tip: modes[i],
-                drive: if signal == 1 {
-                    drive.waveform.with_phase(phase)
-                } else {
-                    drive.waveform
-                },
-                friction_scale: friction_scale(scene).map_or(1.0, |f| f[i]),
-                radius_scale: e.radius_scale.as_ref().map_or(1.0, |r| r[i]),
             }
         })
         .collect();
@@ -128,27 +104,31 @@ pub fn resolve(
     Some(EnginePlan {
         model: Plan::relative(path, &e.model),
         actuators,
-        mu_k,
-        mu_s,
-        gravity: gravity(mechanics.tilt(), scene.track.roll),
-        contact_angle: match mechanics {
-            Mechanics::Stage(p) => Some(p.contact_angle),
-            Mechanics::Tripod(_) => None,
+        world: WorldSettings {
+            mu_k,
+            mu_s,
+            gravity: gravity(mechanics.tilt(), scene.track.roll),
+            contact_angle: match mechanics {
+                Mechanics::Stage(p) => Some(p.contact_angle),
+                Mechanics::Tripod(_) => None,
+            },
+            payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
+            com_offset: device.com_offset,
+            sphere_height: device.sphere_height.clone(),
+            preload: preload_forces(mechanics),
+            settle_time: e.settle_time,
+            release: false,
+            duration: e.cycles as f64 / drive.frequency,
+            solver: SolverSettings {
+                dt: base_step(e.dt, e.event_location(), drive.frequency),
+                iterations: e.solver_iterations,
+                contact_frequency: e.contact_frequency,
+                contact_damping: e.contact_damping,
+                prediction_distance: e.prediction_distance,
+                min_dt: e.event_location(),
+            },
         },
-        payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
-        com_offset: device.com_offset,
-        sphere_height: device.sphere_height.clone(),
-        preload: preload_forces(mechanics),
-        settle_time: e.settle_time,
         cycles: e.cycles,
-        solver: SolverSettings {
-            dt: base_step(e.dt, e.event_location(), drive.frequency),
-            iterations: e.solver_iterations,
-            contact_frequency: e.contact_frequency,
-            contact_damping: e.contact_damping,
-            prediction_distance: e.prediction_distance,
-            min_dt: e.event_location(),
-        },
         log_every: e.log_every,
         poincare: e.poincare,
     })
