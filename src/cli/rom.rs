@@ -18,7 +18,8 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
         &name,
         layout::rom_layout(),
     )?;
-    let steps = 1 + plan.analysis.poincare_shifts + plan.analysis.sensitivity.len();
+    let steps =
+        1 + plan.analysis.poincare_shifts + plan.analysis.sensitivity.as_ref().map_or(0, Vec::len);
     let bar = progress_bar(args, steps as u64);
     let report = run_rom(&plan, |stage| {
         bar.set_message(stage.to_string());

@@ -407,8 +407,13 @@ pub fn perturbed_velocities(
 ) -> Result<Vec<f64>, JobError> {
     // Each perturbed plant is its own steady state: in parallel (the same
     // results in the same order).
-    plan.analysis
-        .sensitivity
+    let cases = plan.analysis.sensitivity.as_deref().ok_or_else(|| {
+        JobError::Engine(format!(
+            "{}: the plan was resolved for steady evaluations only (Plan::resolve_steady): no sensitivity study",
+            plan.source.display()
+        ))
+    })?;
+    cases
         .par_iter()
         .map(|case| perturbed_velocity(case, inputs))
         .collect()
@@ -425,6 +430,7 @@ pub fn sensitivity(
     plan.analysis
         .sensitivity
         .iter()
+        .flatten()
         .zip(velocities)
         .map(|(case, &mean_velocity)| {
             progress("sensitivity");

@@ -104,6 +104,8 @@ pub struct Plant {
     pub playback: Playback,
     /// Phase of signal 2 as built, periods.
     pub phase: f64,
+    /// Centre-of-mass shift [x, y] of the moving body, m (model B takes y).
+    pub com_offset: [f64; 2],
 }
 
 impl Plant {
@@ -134,9 +136,6 @@ pub struct DevicePlan {
     /// The device's tip mode (`tripod.tip` / `stage.tip`), the default of
     /// every engine actuator.
     pub tip: TipMode,
-    /// Centre-of-mass shift [x, y] of the moving body, m (3-D; model B
-    /// takes y).
-    pub com_offset: [f64; 2],
     /// Height error of each tip sphere, m (3-D only).
     pub sphere_height: Option<Vec<f64>>,
 }
@@ -151,12 +150,12 @@ impl DevicePlan {
 /// Resolve the device of `scene` (read from `path`).
 pub fn resolve(scene: &Scene, path: &Path) -> Result<DevicePlan, PlanError> {
     let m = &scene.imperfections;
+    let built = built_plant(scene, path)?;
     Ok(DevicePlan {
-        nominal: nominal_plant(scene, path)?,
-        built: built_plant(scene, path)?,
+        nominal: nominal_plant(&built, scene, path)?,
         tip: device_tip(scene),
-        com_offset: m.com_offset,
         sphere_height: m.sphere_height.clone(),
+        built,
     })
 }
 
@@ -164,10 +163,10 @@ pub fn resolve(scene: &Scene, path: &Path) -> Result<DevicePlan, PlanError> {
 /// actuators and amplifier. The mass distribution (`com_offset`) is kept:
 /// model B's steady loads, from which `V_friction` is designed, and the
 /// held-on-track check see the body as built.
-fn nominal_plant(scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
+fn nominal_plant(built: &Plant, scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
     let mut nominal = scene.clone();
     nominal.imperfections = crate::scene::Imperfections {
-        com_offset: scene.imperfections.com_offset,
+        com_offset: built.com_offset,
         ..Default::default()
     };
     built_plant(&nominal, path)
@@ -181,13 +180,15 @@ pub fn built_plant(scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
     let m = &scene.imperfections;
     let rom_tips = rom_tip_modes(scene);
     let drive = drive::resolve(scene)?;
+    let com_offset = m.com_offset;
     let phase = if rom_tips.contains(&TipMode::Voltage) || m.phase_error == 0.0 {
         drive.phase
     } else {
         (drive.phase + m.phase_error).rem_euclid(1.0)
     };
     Ok(Plant {
-        mechanics: mechanics(scene, drive.waveform, phase, m.com_offset[1]),
+        mechanics: mechanics(scene, drive.waveform, phase, com_offset[1]),
+        com_offset,
         tips: tip_models(scene, m.gain),
         actuators: Actuators {
             tips: tip_models(scene, [1.0, 1.0]),

@@ -113,7 +113,7 @@ pub fn resolve(
                 Mechanics::Tripod(_) => None,
             },
             payload: (e.payload_mass > 0.0).then_some((e.payload_mass, e.payload_offset)),
-            com_offset: device.com_offset,
+            com_offset: device.built.com_offset,
             sphere_height: device.sphere_height.clone(),
             preload: preload_forces(mechanics),
             settle_time: e.settle_time,

@@ -75,6 +75,18 @@ pub struct Plan {
 impl Plan {
     /// Resolve a validated `scene` read from `path`.
     pub fn resolve(scene: &Scene, path: &Path) -> Result<Plan, PlanError> {
+        Plan::resolve_with(scene, path, true)
+    }
+
+    /// Resolve for steady evaluations only (`steady_measured`, the lab
+    /// predictions calibration and validation repeat): without the
+    /// sensitivity study's perturbed plants, whose resolution (a scaled
+    /// copy of the scene each, validated) is ~5 % of a calibration.
+    pub fn resolve_steady(scene: &Scene, path: &Path) -> Result<Plan, PlanError> {
+        Plan::resolve_with(scene, path, false)
+    }
+
+    fn resolve_with(scene: &Scene, path: &Path, sensitivity: bool) -> Result<Plan, PlanError> {
         let drive = drive::resolve(scene)?;
         let device = device::resolve(scene, path)?;
         Ok(Plan {
@@ -85,7 +97,7 @@ impl Plan {
             device,
             drive,
             simulation: settings::simulation(scene),
-            analysis: settings::analysis(scene, path)?,
+            analysis: settings::analysis(scene, path, sensitivity)?,
             instrument: scene.instrument.clone(),
             scan: settings::scan(scene),
             release: settings::release(scene),

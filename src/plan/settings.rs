@@ -42,8 +42,10 @@ pub struct AnalysisSettings {
     /// Settled when the distance from the fixed point is below this share
     /// of the first cycle's.
     pub settling_threshold: f64,
-    /// The sensitivity study's plants, in key order, − then +.
-    pub sensitivity: Vec<Perturbation>,
+    /// The sensitivity study's plants, in key order, − then +; `None` when
+    /// the plan was resolved for steady evaluations only
+    /// ([`super::Plan::resolve_steady`]).
+    pub sensitivity: Option<Vec<Perturbation>>,
 }
 
 /// Read `simulation.*`.
@@ -56,15 +58,24 @@ pub fn simulation(scene: &Scene) -> SimulationSettings {
     }
 }
 
-/// Read `analysis.*` and resolve the sensitivity study's plants.
-pub fn analysis(scene: &Scene, path: &Path) -> Result<AnalysisSettings, PlanError> {
+/// Read `analysis.*` and, with `sensitivity`, resolve the sensitivity
+/// study's plants.
+pub fn analysis(
+    scene: &Scene,
+    path: &Path,
+    sensitivity: bool,
+) -> Result<AnalysisSettings, PlanError> {
     let a = &scene.analysis;
     Ok(AnalysisSettings {
         poincare_points: a.poincare_points,
         poincare_shifts: a.poincare_shifts,
         poincare_region: a.poincare_region.map(|[lo, hi]| (lo, hi)),
         settling_threshold: a.settling_threshold,
-        sensitivity: perturbations(scene, path)?,
+        sensitivity: if sensitivity {
+            Some(perturbations(scene, path)?)
+        } else {
+            None
+        },
     })
 }
 

@@ -165,7 +165,7 @@ impl Setting<'_> {
             ideal_chain(&mut scene);
         }
         scene.validate(self.scene)?;
-        let plan = crate::plan::Plan::resolve(&scene, self.scene)?;
+        let plan = crate::plan::Plan::resolve_steady(&scene, self.scene)?;
         let (metrics, measured) = crate::job::steady_measured(&plan)?;
         let run = measured.ok_or_else(|| {
             JobError::Engine(format!(

@@ -33,7 +33,7 @@ pub fn predict(
             let mut scene = load_scene(scene_path, &all)?;
             edit(&mut scene);
             scene.validate(scene_path)?;
-            let plan = Plan::resolve(&scene, scene_path)?;
+            let plan = Plan::resolve_steady(&scene, scene_path)?;
             predict_point(exp, i, &plan, engine, readings)
         })
         .collect()

@@ -190,7 +190,7 @@ fn run_variant(exp: &Experiment, variant: Variant) -> VariantResult {
             .map(|p| {
                 let mut scene = load_scene(&scene_path, &crate::experiment::set_args(&p.set))?;
                 e(&mut scene);
-                let plan = Plan::resolve(&scene, &scene_path)?;
+                let plan = Plan::resolve_steady(&scene, &scene_path)?;
                 let r = predict_condition(&plan, variant.engine())?;
                 Ok((
                     p.label.clone(),
