@@ -8,8 +8,7 @@ use crate::piezo::signal::{apply_limits, read_voltage_csv};
 use crate::piezo::{
     feedforward, ActuatorPlant, Coupling, FrfTable, LimitReport, Method, SampledSignal, SteadyLoad,
 };
-use crate::plan::{Actuators, CouplingSource, Mechanics, Plan, SimulationSettings};
-use crate::rom::stepper::stepper_system;
+use crate::plan::{Actuators, CouplingSource, Mechanics, Plan};
 use crate::rom::tip::{ContinuousInput, InputKind, VoltageInput};
 use crate::rom::Device;
 use crate::scene::{DeviceKind, InputName};
@@ -39,9 +38,8 @@ fn file_error(key: &'static str) -> impl Fn(crate::piezo::signal::SignalFileErro
 /// (MODEL §3: `K₂ F/3`); each stack's reaction to the stage's friction.
 pub fn steady_loads(plan: &Plan, samples: usize) -> Result<Vec<SteadyLoad>, JobError> {
     let mechanics = &plan.device.nominal.mechanics;
-    let device = Device::Prescribed(mechanics.system());
-    let period = device.period();
-    let cycle = steady_cycle(&device, &plan.simulation)?;
+    let cycle = nominal_steady_cycle(plan)?;
+    let period = plan.period();
     let sample = |f: &dyn Fn(f64) -> f64| SampledSignal::sample(period, samples, f);
     Ok(match mechanics.kind() {
         DeviceKind::Tripod => vec![SteadyLoad {
@@ -57,13 +55,16 @@ pub fn steady_loads(plan: &Plan, samples: usize) -> Result<Vec<SteadyLoad>, JobE
     })
 }
 
-/// One steady period of `device` from t = 0 (run from rest to the steady
-/// state with the plan's simulation settings).
-fn steady_cycle(
-    device: &Device,
-    sim: &SimulationSettings,
-) -> Result<crate::rom::Trajectory, JobError> {
-    let (s, _) = super::steady_metrics(device, sim, crate::analysis::Approach::Shooting)?;
+/// One steady period from t = 0 of the nominal plant with prescribed tips
+/// (the load `V_friction` is designed against), found with the plan's
+/// simulation settings.
+fn nominal_steady_cycle(plan: &Plan) -> Result<crate::rom::Trajectory, JobError> {
+    let device = Device::Prescribed(plan.device.nominal.mechanics.system());
+    let (s, _) = super::steady_metrics(
+        &device,
+        &plan.simulation,
+        crate::analysis::Approach::Shooting,
+    )?;
     Ok(device.simulate(0.0, device.period(), s.velocity(0.0), None)?)
 }
 
@@ -168,10 +169,7 @@ fn continuous_plan(
         )));
     };
     let steady = if kind == InputKind::InverseFriction {
-        Some(steady_cycle(
-            &Device::Prescribed(stepper_system(&params)),
-            &plan.simulation,
-        )?)
+        Some(nominal_steady_cycle(plan)?)
     } else {
         None
     };

@@ -11,8 +11,6 @@ pub struct DrivePlan {
     pub waveform: Waveform,
     /// Drive frequency f, Hz.
     pub frequency: f64,
-    /// Skew of the waveform (duty of the slow stroke).
-    pub skew: f64,
     /// Phase of signal 2, periods (the design value, before
     /// `imperfections.phase_error`).
     pub phase: f64,
@@ -41,7 +39,6 @@ pub fn resolve(scene: &Scene) -> Result<DrivePlan, PlanError> {
     Ok(DrivePlan {
         waveform,
         frequency: d.frequency,
-        skew: d.skew,
         phase: d.phase,
         desired,
         still: Waveform::poly5(d.frequency, d.skew, 0.0)?,

@@ -20,28 +20,28 @@ pub fn plan(name: &str, sets: &[&str]) -> Plan {
     plan_of(&scene(name, sets), &scene_path(name))
 }
 
-/// Model A's parameters of a tripod scene as designed.
-pub fn stepper_params(scene: &Scene) -> StepperParams {
-    match plan_of(scene, Path::new("scene.toml"))
+/// The mechanics of a scene as designed (files it names are not read).
+fn nominal_mechanics(scene: &Scene) -> Mechanics {
+    plan_of(scene, Path::new("scene.toml"))
         .device
         .nominal
         .mechanics
-    {
-        Mechanics::Tripod(p) => p,
-        Mechanics::Stage(_) => panic!("not a tripod scene"),
-    }
+}
+
+/// Model A's parameters of a tripod scene as designed.
+pub fn stepper_params(scene: &Scene) -> StepperParams {
+    let Mechanics::Tripod(p) = nominal_mechanics(scene) else {
+        panic!("not a tripod scene")
+    };
+    p
 }
 
 /// Model B's parameters of a stage scene as designed.
 pub fn stage_params(scene: &Scene) -> StageParams {
-    match plan_of(scene, Path::new("scene.toml"))
-        .device
-        .nominal
-        .mechanics
-    {
-        Mechanics::Stage(p) => p,
-        Mechanics::Tripod(_) => panic!("not a stage scene"),
-    }
+    let Mechanics::Stage(p) = nominal_mechanics(scene) else {
+        panic!("not a stage scene")
+    };
+    p
 }
 
 /// The drive waveform of signal 1.
