@@ -157,11 +157,13 @@ fn run_until_steady(
     const CHUNK: usize = 8;
     let (lo, hi) = device.system().tip_velocity_range();
     let scale = (hi - lo).max(f64::MIN_POSITIVE);
+    // Shooting solves for the modal model's periodic orbit; a bristle
+    // device (its own state: the deflections) is run in chunks only.
     let modal = match device {
-        Device::Prescribed(_) => None,
         Device::Voltage(m) => Some(&**m),
+        Device::Prescribed(_) | Device::Bristle(_) => None,
     };
-    let mut done = if modal.is_some() {
+    let mut done = if device.modal().is_some() {
         CHUNK.min(max_cycles)
     } else {
         max_cycles

@@ -76,8 +76,8 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
 
 fn print_human(s: &Summary, dir: &std::path::Path) {
     println!(
-        "piezostep rom — scene '{}' (model {}, {} tips, {} Hz)",
-        s.scene, s.model, s.tip, s.frequency
+        "piezostep rom — scene '{}' (model {}, {} tips, {} friction, {} Hz)",
+        s.scene, s.model, s.tip, s.friction_law, s.frequency
     );
     let steady = if s.steady_converged {
         ""

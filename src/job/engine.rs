@@ -24,6 +24,10 @@ pub fn engine_setup(plan: &Plan) -> Result<EngineSetup, JobError> {
 
 /// The plan's `[engine]` section, or why the 3-D engine cannot run it.
 pub fn engine_plan(plan: &Plan) -> Result<&EnginePlan, JobError> {
+    // The engine's contact hooks are Coulomb's (separate μ_s, μ_k); a 3-D
+    // run compared against a reduced-order model under another law would
+    // report the law's difference as the engine's.
+    super::require_coulomb(plan, "the 3-D engine's contact hooks")?;
     plan.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
         "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
         plan.source.display()

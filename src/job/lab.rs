@@ -118,6 +118,8 @@ fn release_prediction(
         .ok_or_else(|| no_instrument(&plan.source))?;
     let distance: Box<dyn Fn(f64) -> f64> = match engine {
         EngineKind::Rom => {
+            // The released slide is MODEL §7A's closed form under Coulomb.
+            super::require_coulomb(plan, "released slides (procedure = \"release\")")?;
             let mechanics = &plan.device.nominal.mechanics;
             let (mu_k, mu_s) = mechanics.friction();
             let r = Release {

@@ -14,8 +14,12 @@ use crate::analysis::{
     StickingSets,
 };
 use crate::piezo::{Coupling, SampledSignal};
-use crate::plan::{Mechanics, Perturbation, Plan, PlanError, Plant, Playback, SimulationSettings};
+use crate::plan::{
+    LawPlan, Mechanics, Perturbation, Plan, PlanError, Plant, Playback, SimulationSettings,
+};
+use crate::rom::bristle::BristleSystem;
 use crate::rom::dynamic::{ContactTip, ModalSystem, ModalTip, TipFrame};
+use crate::rom::friction::LawKind;
 use crate::rom::stage::half_period_velocity;
 use crate::rom::stepper::{position_oscillation_bound, velocity_oscillation_bound};
 use crate::rom::tip::VoltageInput;
@@ -60,6 +64,53 @@ pub enum JobError {
 /// fixed in the sensitivity study), through the plant's amplifier; without
 /// inputs the tips follow the desired waveform.
 pub fn build_device(plant: &Plant, inputs: Option<&[VoltageInput]>) -> Result<Device, JobError> {
+    Ok(under_law(coulomb_device(plant, inputs)?, &plant.law))
+}
+
+/// Refuse a plan whose friction law is not Coulomb for a model that has
+/// Coulomb's only (`what`: the 3-D engine's contact hooks, the released
+/// slide's closed form), naming `friction.law`.
+pub fn require_coulomb(plan: &Plan, what: &str) -> Result<(), JobError> {
+    let law = plan.device.built.law.law.kind;
+    if law == LawKind::Coulomb {
+        return Ok(());
+    }
+    Err(JobError::Engine(format!(
+        "{}: friction.law = \"{}\": {what} implement Coulomb friction only (allowed: \"coulomb\"); the other laws are the reduced-order models' (`piezostep rom`)",
+        plan.source.display(),
+        law.name()
+    )))
+}
+
+/// `device` under the friction law `law`: Coulomb as built; the Stribeck
+/// law on the modal model (prescribed tips become its prescribed
+/// contacts); a bristle law as a [`BristleSystem`] of the same contacts.
+fn under_law(device: Device, law: &LawPlan) -> Device {
+    if law.law.kind == LawKind::Coulomb {
+        return device;
+    }
+    let modal = match device {
+        Device::Prescribed(sys) => {
+            let tips = vec![ContactTip::Prescribed; sys.contacts.len()];
+            ModalSystem::new(sys, tips)
+        }
+        Device::Voltage(m) => *m,
+        Device::Bristle(b) => return Device::Bristle(b),
+    };
+    if law.law.kind.has_bristles() {
+        Device::Bristle(Box::new(BristleSystem::new(
+            modal,
+            law.law,
+            law.stick_velocity,
+            law.tolerance,
+        )))
+    } else {
+        Device::Voltage(Box::new(modal.with_law(law.law)))
+    }
+}
+
+/// The device of `plant` under Coulomb friction.
+fn coulomb_device(plant: &Plant, inputs: Option<&[VoltageInput]>) -> Result<Device, JobError> {
     let played = inputs.map(|i| actual_inputs(&plant.playback, i));
     let inputs = played.as_deref();
     match (&plant.mechanics, inputs) {
@@ -302,7 +353,7 @@ pub fn default_region(device: &Device, steady: &SteadyState) -> (f64, f64) {
             lo = lo.min(a);
             hi = hi.max(b);
         }
-        Device::Voltage(_) => {
+        Device::Voltage(_) | Device::Bristle(_) => {
             for k in 0..=1000 {
                 let t = t0 + steady.period * k as f64 / 1000.0;
                 for u in steady.trajectory.contact_velocities(t) {

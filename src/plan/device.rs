@@ -4,10 +4,11 @@
 
 use super::{drive, Plan, PlanError};
 use crate::piezo::TipModel;
+use crate::rom::friction::{FrictionLaw, LawKind};
 use crate::rom::stage::{stage_system, StageParams};
 use crate::rom::stepper::{stepper_system, StepperParams};
 use crate::rom::FrictionSystem;
-use crate::scene::{DeviceKind, Scene, TipMode};
+use crate::scene::{DeviceKind, LawName, Scene, TipMode};
 use std::path::{Path, PathBuf};
 
 /// The mechanics of model A or B with prescribed tips.
@@ -106,6 +107,20 @@ pub struct Plant {
     pub phase: f64,
     /// Centre-of-mass shift [x, y] of the moving body, m (model B takes y).
     pub com_offset: [f64; 2],
+    /// The friction law of the reduced-order model.
+    pub law: LawPlan,
+}
+
+/// The reduced-order model's friction law (`friction.law` and its
+/// parameters), and how a bristle law is integrated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LawPlan {
+    /// The law with every parameter resolved.
+    pub law: FrictionLaw,
+    /// Bristle laws: sticking is reported below this sliding speed, m/s.
+    pub stick_velocity: f64,
+    /// Bristle laws: relative error per Rosenbrock step, –.
+    pub tolerance: f64,
 }
 
 impl Plant {
@@ -196,11 +211,48 @@ pub fn built_plant(scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
         },
         rom_tips,
         phase,
+        law: law(scene),
         playback: Playback {
             phase_error: m.phase_error,
             amplifier_limit: m.amplifier_limit,
         },
     })
+}
+
+/// `friction.law` with its parameters, defaults filled in (see the keys'
+/// documentation for their sources).
+fn law(scene: &Scene) -> LawPlan {
+    let f = &scene.friction;
+    let kind = match f.law {
+        LawName::Coulomb => LawKind::Coulomb,
+        LawName::Stribeck => LawKind::Stribeck,
+        LawName::Dahl => LawKind::Dahl,
+        LawName::Lugre => LawKind::LuGre,
+        LawName::Elastoplastic => LawKind::ElastoPlastic,
+    };
+    let mass = match scene.device {
+        DeviceKind::Tripod => scene.tripod.total_mass,
+        DeviceKind::Stage => scene.stage.mass,
+    };
+    let sigma0 = f.sigma0;
+    // Dahl's own law has no σ₁; undamped, the bristle rings at √(σ₀/M)
+    // between transitions (the lab stage under Dahl took minutes to settle
+    // instead of 15 s), so every bristle law gets the same default.
+    let default_damping = (sigma0 * mass).sqrt();
+    let stribeck_velocity = f.stribeck_velocity;
+    LawPlan {
+        law: FrictionLaw {
+            kind,
+            sigma0,
+            sigma1: f.sigma1.unwrap_or(default_damping),
+            sigma2: f.sigma2,
+            stribeck_velocity,
+            stribeck_exponent: f.stribeck_exponent,
+            breakaway_ratio: f.breakaway_ratio,
+        },
+        stick_velocity: f.stick_velocity.unwrap_or(stribeck_velocity),
+        tolerance: scene.simulation.bristle_tolerance,
+    }
 }
 
 /// Model A or B of the scene, signal 2 at `phase`, the centre of mass

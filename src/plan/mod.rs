@@ -21,7 +21,7 @@ pub mod engine;
 pub mod inputs;
 pub mod settings;
 
-pub use device::{Actuators, CouplingSource, DevicePlan, Mechanics, Plant, Playback};
+pub use device::{Actuators, CouplingSource, DevicePlan, LawPlan, Mechanics, Plant, Playback};
 pub use drive::DrivePlan;
 pub use engine::{ActuatorPlan, EnginePlan};
 pub use inputs::InputPlan;

@@ -48,12 +48,27 @@ pub struct AnalysisSettings {
     pub sensitivity: Option<Vec<Perturbation>>,
 }
 
+/// The smallest cycle-to-cycle distance (fraction of the tip-velocity
+/// range) a run under a law other than Coulomb is asked to reach. Its
+/// adaptive steps (Rosenbrock for the bristle laws, Dormand–Prince for
+/// Stribeck's) fall on a different grid each cycle, and the cubic Hermite
+/// interpolation the distance is sampled on then differs by ~1e-8 of the
+/// range from cycle to cycle however tight the steps (the lab stage under
+/// LuGre: 1e-7 and 1e-6 converge with the same v̄ and p2p to 6 digits, 1e-8
+/// never does). Coulomb's models are exact, or step on the DAC's grid.
+pub const ADAPTIVE_STEADY_FLOOR: f64 = 1e-7;
+
 /// Read `simulation.*`.
 pub fn simulation(scene: &Scene) -> SimulationSettings {
     let s = &scene.simulation;
+    let adaptive = scene.friction.law != crate::scene::LawName::Coulomb;
     SimulationSettings {
         max_cycles: s.max_cycles,
-        steady_tolerance: s.steady_tolerance,
+        steady_tolerance: if adaptive {
+            s.steady_tolerance.max(ADAPTIVE_STEADY_FLOOR)
+        } else {
+            s.steady_tolerance
+        },
         samples_per_cycle: s.samples_per_cycle,
     }
 }

@@ -3,7 +3,6 @@
 
 use crate::analysis::{SensitivityEntry, StickingSets};
 use crate::job::{Bounds, RomReport};
-use crate::rom::Device;
 use serde::Serialize;
 
 /// The nine summary keys every engine (ROM and 3-D) reports.
@@ -84,6 +83,9 @@ pub struct Summary {
     pub model: String,
     /// "kinematic" or "voltage".
     pub tip: String,
+    /// The friction law (`friction.law`): "coulomb", "stribeck", "dahl",
+    /// "lugre" or "elastoplastic".
+    pub friction_law: String,
     /// Drive frequency, Hz.
     pub frequency: f64,
     /// Whether the run from rest reached a periodic steady state.
@@ -127,10 +129,12 @@ impl Summary {
             },
             scene: scene.to_string(),
             model: model.to_string(),
-            tip: match report.device {
-                Device::Prescribed(_) => "kinematic".into(),
-                Device::Voltage(_) => "voltage".into(),
+            tip: if report.device.voltage_driven() {
+                "voltage".into()
+            } else {
+                "kinematic".into()
             },
+            friction_law: report.device.law().kind.name().into(),
             frequency: 1.0 / report.steady.period,
             steady_converged: report.steady.converged,
             steady_cycle: report.steady.cycle_index,

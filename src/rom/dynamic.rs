@@ -28,6 +28,7 @@
 //! the last accepted state (Illinois on the step size).
 
 use super::events::IntegrationError;
+use super::friction::{FrictionLaw, LawKind};
 use super::ode::{dopri5_step_from, Step};
 use super::system::{ContactState, FrictionSystem};
 use super::tip::VoltageInput;
@@ -75,7 +76,7 @@ impl ModalTip {
     }
 
     /// Body-acceleration gain as the contact feels it.
-    fn accel_gain(&self) -> f64 {
+    pub(super) fn accel_gain(&self) -> f64 {
         match self.frame {
             TipFrame::Body => self.model.accel_gain,
             TipFrame::Base => 0.0,
@@ -83,7 +84,7 @@ impl ModalTip {
     }
 
     /// Tip gain per unit friction force on the body, (m/s²)/N.
-    fn force_gain(&self) -> f64 {
+    pub(super) fn force_gain(&self) -> f64 {
         self.model.force_gain * self.load_share
     }
 
@@ -132,7 +133,7 @@ pub enum ContactTip {
 pub const MAX_CONTACTS: usize = 2;
 
 /// Body `[y_b, v_b]`, then `[y_i, v_i]` per contact (unused for prescribed tips).
-type State = [f64; 2 + 2 * MAX_CONTACTS];
+pub(super) type State = [f64; 2 + 2 * MAX_CONTACTS];
 
 /// A friction system with (some) voltage-driven tips.
 #[derive(Clone, Debug)]
@@ -142,16 +143,21 @@ pub struct ModalSystem {
     system: FrictionSystem,
     /// One entry per contact.
     tips: Vec<ContactTip>,
+    /// The friction law: Coulomb, or the static Stribeck law (the bristle
+    /// laws are [`super::bristle`]'s).
+    law: FrictionLaw,
 }
 
-/// Everything the right-hand side yields at one instant.
+/// Everything the right-hand side yields at one instant (`S` the state
+/// vector: this model's, or the bristle model's with its deflections).
 #[derive(Clone, Copy, Debug)]
-struct Rates {
-    dx: State,
+pub(super) struct Rates<S = State> {
+    /// Time derivative of the state.
+    pub(super) dx: S,
     /// Friction force on the body per contact, N.
-    friction: [f64; MAX_CONTACTS],
+    pub(super) friction: [f64; MAX_CONTACTS],
     /// Velocity and acceleration at which each contact does not slide.
-    contact: [(f64, f64); MAX_CONTACTS],
+    pub(super) contact: [(f64, f64); MAX_CONTACTS],
 }
 
 /// The tips' voltages over one integration step. Between DAC samples a
@@ -159,7 +165,7 @@ struct Rates {
 /// of looking the samples up: the steps stop at every sample, and the
 /// look-up was a tenth of a run.
 #[derive(Clone, Copy, Debug)]
-struct StepDrive {
+pub(super) struct StepDrive {
     /// Start of the step, s.
     t0: f64,
     /// Per contact: the sampled voltage at `t0` (V) and its slope (V/s);
@@ -186,7 +192,38 @@ impl ModalSystem {
     /// the devices are built by [`crate::job`]).
     pub fn new(system: FrictionSystem, tips: Vec<ContactTip>) -> Self {
         assert!(tips.len() == system.contacts.len() && tips.len() <= MAX_CONTACTS);
-        ModalSystem { system, tips }
+        ModalSystem {
+            system,
+            tips,
+            law: FrictionLaw::coulomb(),
+        }
+    }
+
+    /// The same system under the static friction law `law` (Coulomb or
+    /// Stribeck: sticking as Coulomb's, the sliding force `g(v)` of
+    /// [`FrictionLaw::sliding_force`]).
+    pub fn with_law(mut self, law: FrictionLaw) -> Self {
+        self.law = law;
+        self
+    }
+
+    /// The friction law.
+    pub fn law(&self) -> &FrictionLaw {
+        &self.law
+    }
+
+    /// Friction force on the body of contact `i` sliding with `sign`, N:
+    /// `μ_k N` for Coulomb, the Stribeck curve at the sliding velocity
+    /// (from the state `x` at `t`) otherwise.
+    fn kinetic_force(&self, i: usize, sign: f64, t: f64, x: &State) -> f64 {
+        let c = &self.system.contacts[i];
+        if self.law.kind == LawKind::Coulomb {
+            return c.kinetic_force(sign);
+        }
+        let (u, _) = self.contact_motion(i, t, x, 0.0);
+        let v = x[1] - u;
+        let (fc, fs) = (c.mu_k * c.normal_load, c.mu_s * c.normal_load);
+        -self.law.stribeck_curve(fc, fs, v) * sign - self.law.sigma2 * v
     }
 
     /// The prescribed-tip system with the same plant (period, loads, the
@@ -211,7 +248,7 @@ impl ModalSystem {
             .collect()
     }
 
-    fn waveform_state(&self, i: usize, t: f64) -> BodyState {
+    pub(super) fn waveform_state(&self, i: usize, t: f64) -> BodyState {
         let w = &self.system.contacts[i].tip;
         BodyState {
             y: w.position(t),
@@ -222,7 +259,7 @@ impl ModalSystem {
 
     /// The tips' inputs over a step from `t` that ends at or before the
     /// next kink `t_next`.
-    fn drive_on(&self, t: f64, t_next: f64) -> StepDrive {
+    pub(super) fn drive_on(&self, t: f64, t_next: f64) -> StepDrive {
         // The slope is read mid-step: at `t` itself, rounding may place a
         // step that starts on a sample in the interval before it.
         let mid = 0.5 * (t + t_next);
@@ -243,7 +280,7 @@ impl ModalSystem {
     /// velocity's rate does, and is read from the samples: at a step's ends
     /// either side's); otherwise a step's last stage is the next step's
     /// first.
-    fn rates_jump_at_kinks(&self) -> bool {
+    pub(super) fn rates_jump_at_kinks(&self) -> bool {
         self.tips
             .iter()
             .any(|tip| matches!(tip, ContactTip::Modal(m) if m.cross.is_some()))
@@ -251,7 +288,7 @@ impl ModalSystem {
 
     /// Velocity at which contact `i` does not slide, and its rate, for the
     /// tip state in `x` and tip acceleration `tip_accel`.
-    fn contact_motion(&self, i: usize, t: f64, x: &State, tip_accel: f64) -> (f64, f64) {
+    pub(super) fn contact_motion(&self, i: usize, t: f64, x: &State, tip_accel: f64) -> (f64, f64) {
         match &self.tips[i] {
             ContactTip::Prescribed => {
                 let w = &self.system.contacts[i].tip;
@@ -265,7 +302,7 @@ impl ModalSystem {
     }
 
     /// Modal tip accelerations without the body and friction terms.
-    fn free_accels(&self, t: f64, x: &State, drive: &StepDrive) -> [f64; MAX_CONTACTS] {
+    pub(super) fn free_accels(&self, t: f64, x: &State, drive: &StepDrive) -> [f64; MAX_CONTACTS] {
         let mut free = [0.0; MAX_CONTACTS];
         for (i, tip) in self.tips.iter().enumerate() {
             if let ContactTip::Modal(m) = tip {
@@ -285,7 +322,7 @@ impl ModalSystem {
         let mut friction = [0.0; MAX_CONTACTS];
         for (i, s) in states.iter().enumerate() {
             if let ContactState::Slip(sign) = s {
-                friction[i] = sys.contacts[i].kinetic_force(*sign);
+                friction[i] = self.kinetic_force(i, *sign, t, x);
             }
         }
         // On the stack: this runs at every Runge–Kutta stage.
@@ -495,7 +532,7 @@ impl ModalSystem {
         states
     }
 
-    fn velocity_scale(&self) -> f64 {
+    pub(super) fn velocity_scale(&self) -> f64 {
         self.system
             .contacts
             .iter()
@@ -503,7 +540,7 @@ impl ModalSystem {
             .fold(1e-12, f64::max)
     }
 
-    fn next_discontinuity(&self, t: f64) -> f64 {
+    pub(super) fn next_discontinuity(&self, t: f64) -> f64 {
         self.tips
             .iter()
             .map(|tip| match tip {
@@ -591,7 +628,7 @@ impl ModalSystem {
     /// Steps a run over `[t_start, t_end]` takes at least: one per input
     /// sample, at most `period / 200` each (reserved up front: a tripod
     /// period is 2000 steps).
-    fn steps_estimate(&self, t_start: f64, t_end: f64) -> usize {
+    pub(super) fn steps_estimate(&self, t_start: f64, t_end: f64) -> usize {
         let h_max = self.system.period() / 200.0;
         let spacing = self
             .tips
@@ -794,6 +831,7 @@ impl ModalSystem {
                     }),
                     velocity: ends.map(|(_, _, r)| r.contact[i]),
                     friction: ends.map(|(_, _, r)| r.friction[i]),
+                    bristle: [(0.0, 0.0); 2],
                 }
             })
             .collect();

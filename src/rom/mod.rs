@@ -5,11 +5,17 @@
 //! - [`stage`]: model B, the stage on two stack tips (MODEL §4);
 //! - [`events`]: the exact event-driven integrator (prescribed tips);
 //! - [`dynamic`]: both models with voltage-driven (modal) tips;
+//! - [`friction`]: the friction laws (Coulomb, Stribeck, Dahl, LuGre,
+//!   elasto-plastic);
+//! - [`bristle`]: both models under a bristle law, a stiff ODE integrated
+//!   by [`rosenbrock`] steps;
 //! - [`tip`]: the voltages those tips are played;
 //! - [`reference`](mod@reference): a plain fixed-step integrator kept for cross-checks.
 
+pub mod bristle;
 pub mod dynamic;
 pub mod events;
+pub mod friction;
 pub mod reference;
 pub mod release;
 pub mod stage;
@@ -21,6 +27,7 @@ pub use events::{simulate, IntegrationError};
 pub use system::{Contact, ContactState, FrictionSystem, GRAVITY};
 pub use trajectory::{BodyState, Motion, Segment, Trajectory};
 pub mod ode;
+pub mod rosenbrock;
 pub mod tip;
 
 use crate::piezo::TipModel;
@@ -34,8 +41,12 @@ use tip::VoltageInput;
 pub enum Device {
     /// Tips follow their waveforms exactly.
     Prescribed(FrictionSystem),
-    /// Modal tip dynamics driven by a voltage.
+    /// Modal tip dynamics driven by a voltage (or prescribed tips under the
+    /// static Stribeck law, whose sliding force varies within a segment).
     Voltage(Box<ModalSystem>),
+    /// Prescribed or modal tips under a bristle friction law (Dahl, LuGre,
+    /// elasto-plastic).
+    Bristle(Box<bristle::BristleSystem>),
 }
 
 impl Device {
@@ -45,6 +56,35 @@ impl Device {
         match self {
             Device::Prescribed(sys) => sys,
             Device::Voltage(v) => v.system(),
+            Device::Bristle(b) => b.modal().system(),
+        }
+    }
+
+    /// The modal description of an integrated device (voltage-driven tips,
+    /// or any law but Coulomb): its tips and inputs.
+    pub fn modal(&self) -> Option<&ModalSystem> {
+        match self {
+            Device::Prescribed(_) => None,
+            Device::Voltage(v) => Some(v),
+            Device::Bristle(b) => Some(b.modal()),
+        }
+    }
+
+    /// Whether some tip is voltage-driven (modal).
+    pub fn voltage_driven(&self) -> bool {
+        self.modal().is_some_and(|m| {
+            m.tips()
+                .iter()
+                .any(|t| matches!(t, dynamic::ContactTip::Modal(_)))
+        })
+    }
+
+    /// The friction law at the contacts.
+    pub fn law(&self) -> friction::FrictionLaw {
+        match self {
+            Device::Prescribed(_) => friction::FrictionLaw::coulomb(),
+            Device::Voltage(v) => *v.law(),
+            Device::Bristle(b) => *b.law(),
         }
     }
 
@@ -57,9 +97,9 @@ impl Device {
     /// length of a looped input that spans several periods (the lab's
     /// 30-period loop, MODEL §7B).
     pub fn loop_periods(&self) -> usize {
-        match self {
-            Device::Prescribed(_) => 1,
-            Device::Voltage(v) => v
+        match self.modal() {
+            None => 1,
+            Some(v) => v
                 .tips()
                 .iter()
                 .filter_map(|t| match t {
@@ -88,6 +128,10 @@ impl Device {
         match self {
             Device::Prescribed(sys) => simulate(sys, t0, t1, v0),
             Device::Voltage(v) => v.simulate(t0, t1, v0, &start_tips(v, t0, reference)),
+            Device::Bristle(b) => {
+                let (tips, z) = start_bristles(b, t0, reference);
+                Ok(b.simulate(t0, t1, v0, &tips, &z)?.0)
+            }
         }
     }
 
@@ -104,6 +148,10 @@ impl Device {
         match self {
             Device::Prescribed(_) => Ok(self.simulate(t0, t1, v0, reference)?.state(t1).v),
             Device::Voltage(v) => Ok(v.end_state(t0, t1, v0, &start_tips(v, t0, reference))?.0),
+            Device::Bristle(b) => {
+                let (tips, z) = start_bristles(b, t0, reference);
+                b.end_velocity(t0, t1, v0, &tips, &z)
+            }
         }
     }
 }
@@ -114,6 +162,20 @@ fn start_tips(v: &ModalSystem, t0: f64, reference: Option<&Trajectory>) -> Vec<B
     reference
         .and_then(|r| r.tip_states(t0))
         .unwrap_or_else(|| v.rest_tips(t0))
+}
+
+/// The tip states and bristle deflections a run of `b` from `t0` starts
+/// in: those of `reference` at `t0`, or tips at rest and relaxed bristles.
+fn start_bristles(
+    b: &bristle::BristleSystem,
+    t0: f64,
+    reference: Option<&Trajectory>,
+) -> (Vec<BodyState>, Vec<f64>) {
+    let tips = start_tips(b.modal(), t0, reference);
+    let z = reference
+        .and_then(|r| r.bristle_states(t0))
+        .unwrap_or_else(|| vec![0.0; tips.len()]);
+    (tips, z)
 }
 
 /// Model A with the legs' modal dynamics (MODEL §3): `plant` (its `drive`

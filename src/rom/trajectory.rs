@@ -54,6 +54,9 @@ pub struct ContactEnds {
     pub velocity: [(f64, f64); 2],
     /// Friction force on the body, N.
     pub friction: [f64; 2],
+    /// Bristle deflection `z` (m) and its rate `ż` (m/s) of a bristle
+    /// friction law ([`crate::rom::friction`]); zero for the others.
+    pub bristle: [(f64, f64); 2],
 }
 
 /// One interval between switching instants.
@@ -155,6 +158,24 @@ impl Trajectory {
                 step.contacts
                     .iter()
                     .map(|c| hermite(&c.tip, seg.t1 - seg.t0, t - seg.t0))
+                    .collect(),
+            ),
+            _ => None,
+        }
+    }
+
+    /// Bristle deflection of each contact at `t`, m, for a trajectory of a
+    /// bristle friction law (`None` for prescribed-tip trajectories).
+    pub fn bristle_states(&self, t: f64) -> Option<Vec<f64>> {
+        let seg = self.segment_at(t);
+        match &seg.motion {
+            Motion::Integrated(step) => Some(
+                step.contacts
+                    .iter()
+                    .map(|c| {
+                        let [(z0, r0), (z1, r1)] = c.bristle;
+                        hermite_poly(z0, r0, z1, r1, seg.t1 - seg.t0).eval(t - seg.t0)
+                    })
                     .collect(),
             ),
             _ => None,
@@ -331,7 +352,7 @@ pub fn segment_state(sys: &FrictionSystem, seg: &Segment, t: f64) -> BodyState {
 
 /// Cubic Hermite through both end states: position from (y, v), velocity
 /// from (v, a), at local time `x` of a step of length `h`.
-fn hermite(ends: &[BodyState; 2], h: f64, x: f64) -> BodyState {
+pub(super) fn hermite(ends: &[BodyState; 2], h: f64, x: f64) -> BodyState {
     let y = hermite_poly(ends[0].y, ends[0].v, ends[1].y, ends[1].v, h);
     let v = hermite_velocity(ends, h);
     BodyState {
@@ -346,7 +367,7 @@ fn hermite_velocity(ends: &[BodyState; 2], h: f64) -> Poly {
 }
 
 /// The cubic with value/slope `(p0, m0)` at 0 and `(p1, m1)` at `h`.
-fn hermite_poly(p0: f64, m0: f64, p1: f64, m1: f64, h: f64) -> Poly {
+pub(super) fn hermite_poly(p0: f64, m0: f64, p1: f64, m1: f64, h: f64) -> Poly {
     if h <= 0.0 {
         return Poly::new(&[p0, m0]);
     }

@@ -323,14 +323,76 @@ pub struct Drive {
     pub phase: f64,
 }
 
-/// Coulomb friction at the tip contacts.
+/// Friction at the tip contacts: the coefficients, and the law of the
+/// reduced-order models (the 3-D engine is Coulomb).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Friction {
-    /// Kinetic coefficient μ_k.
+    /// Kinetic coefficient μ_k (the Coulomb level `F_c = μ_k N`).
     pub mu_k: f64,
-    /// Static coefficient μ_s ≥ μ_k.
+    /// Static coefficient μ_s ≥ μ_k (the static level `F_s = μ_s N`).
     pub mu_s: f64,
+    /// Friction law of the reduced-order models: "coulomb" (exact,
+    /// event-driven), "stribeck" (Coulomb's stick, Stribeck-curve slip),
+    /// "dahl", "lugre" or "elastoplastic" (bristle laws, a stiff ODE).
+    #[serde(default, skip_serializing_if = "LawName::is_coulomb")]
+    pub law: LawName,
+    /// Bristle stiffness σ₀ per contact (model A: the three legs together;
+    /// model B: one stack's sphere pair), N/m; default 1e5 (Canudas de Wit
+    /// et al. 1995).
+    #[serde(default = "default_sigma0")]
+    pub sigma0: f64,
+    /// Bristle damping σ₁ per contact, N s/m; omitted = √(σ₀ M) (Canudas de
+    /// Wit et al.'s √σ₀ for their 1 kg mass: a bristle damping ratio of ½ on
+    /// the moving mass M), for Dahl too (Dahl's own law is σ₁ = 0: set it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma1: Option<f64>,
+    /// Viscous coefficient σ₂ per contact, N s/m; default 0 (keeps the
+    /// rigid limit Coulomb's).
+    #[serde(default = "zero_f64")]
+    pub sigma2: f64,
+    /// Stribeck velocity v_s of `g(v) = F_c + (F_s − F_c) exp(−|v/v_s|^δ)`,
+    /// m/s; default 1e-3 (Canudas de Wit et al. 1995).
+    #[serde(default = "default_stribeck_velocity")]
+    pub stribeck_velocity: f64,
+    /// Stribeck exponent δ, –; default 2 (Armstrong-Hélouvry's Gaussian).
+    #[serde(default = "two")]
+    pub stribeck_exponent: f64,
+    /// Elasto-plastic break-away deflection as a fraction of the steady
+    /// deflection, z_ba / z_ss, 0 < r < 1; default 0.5.
+    #[serde(default = "half")]
+    pub breakaway_ratio: f64,
+    /// Bristle laws: the sliding speed below which a contact is reported
+    /// stuck (the bristle carries it in pre-sliding), m/s; omitted = the
+    /// Stribeck velocity.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stick_velocity: Option<f64>,
+}
+
+/// The friction laws a scene can choose (`friction.law`).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum LawName {
+    /// Coulomb with μ_s and μ_k, true stick and slip.
+    #[default]
+    Coulomb,
+    /// Static Stribeck law.
+    Stribeck,
+    /// Dahl's bristle law.
+    Dahl,
+    /// The LuGre bristle law.
+    Lugre,
+    /// The elasto-plastic bristle law.
+    Elastoplastic,
+}
+
+impl LawName {
+    /// True for the default law (skipped when a scene is written).
+    pub fn is_coulomb(&self) -> bool {
+        *self == LawName::Coulomb
+    }
 }
 
 /// Track orientation.
@@ -590,10 +652,15 @@ pub struct Simulation {
     /// Drive cycles simulated from rest to reach the steady state.
     pub max_cycles: usize,
     /// Two consecutive cycles count as steady when their velocities differ
-    /// by at most this fraction of the tip-velocity range.
+    /// by at most this fraction of the tip-velocity range (a friction law
+    /// other than Coulomb is held to at least 1e-7: its adaptive steps'
+    /// grid changes from cycle to cycle).
     pub steady_tolerance: f64,
     /// Output samples per drive cycle in the CSV time series.
     pub samples_per_cycle: usize,
+    /// Relative error allowed per Rosenbrock step of a bristle friction
+    /// law (`friction.law` = dahl, lugre, elastoplastic), –.
+    pub bristle_tolerance: f64,
 }
 
 impl Default for Simulation {
@@ -602,6 +669,7 @@ impl Default for Simulation {
             max_cycles: 200,
             steady_tolerance: 1e-9,
             samples_per_cycle: 500,
+            bristle_tolerance: 1e-7,
         }
     }
 }
@@ -677,6 +745,21 @@ impl Scene {
 
 fn default_waveform() -> WaveformKind {
     WaveformKind::Poly5
+}
+fn default_sigma0() -> f64 {
+    1e5
+}
+fn zero_f64() -> f64 {
+    0.0
+}
+fn default_stribeck_velocity() -> f64 {
+    1e-3
+}
+fn two() -> f64 {
+    2.0
+}
+fn half() -> f64 {
+    0.5
 }
 fn one() -> f64 {
     1.0

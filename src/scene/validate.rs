@@ -44,6 +44,68 @@ impl Checker<'_> {
 }
 
 impl Scene {
+    /// The friction law's parameters (checked whichever law is chosen, so
+    /// that a bad value is refused before a law that reads it is picked).
+    fn validate_friction_law(&self, c: &Checker) -> Result<(), SceneError> {
+        let f = &self.friction;
+        let bounded = |key: &str, v: f64, lo: f64, hi: f64, allowed: &str| {
+            c.check(key, v, v > lo && v <= hi, allowed)
+        };
+        bounded(
+            "friction.sigma0",
+            f.sigma0,
+            0.0,
+            1e12,
+            "a bristle stiffness > 0 and ≤ 1e12 N/m",
+        )?;
+        let damping = "a damping ≥ 0 and ≤ 1e9 N s/m";
+        for (key, v) in [
+            ("friction.sigma1", f.sigma1),
+            ("friction.sigma2", Some(f.sigma2)),
+        ] {
+            if let Some(v) = v {
+                c.check(key, v, (0.0..=1e9).contains(&v), damping)?;
+            }
+        }
+        bounded(
+            "friction.stribeck_velocity",
+            f.stribeck_velocity,
+            0.0,
+            10.0,
+            "a velocity > 0 and ≤ 10 m/s (v_s = 0 would make the Stribeck curve a jump)",
+        )?;
+        bounded(
+            "friction.stribeck_exponent",
+            f.stribeck_exponent,
+            0.0,
+            10.0,
+            "an exponent δ > 0 and ≤ 10",
+        )?;
+        bounded(
+            "friction.breakaway_ratio",
+            f.breakaway_ratio,
+            0.0,
+            0.999,
+            "z_ba / z_ss, > 0 and < 1",
+        )?;
+        if let Some(v) = f.stick_velocity {
+            bounded(
+                "friction.stick_velocity",
+                v,
+                0.0,
+                10.0,
+                "a velocity > 0 and ≤ 10 m/s",
+            )?;
+        }
+        let tol = self.simulation.bristle_tolerance;
+        c.check(
+            "simulation.bristle_tolerance",
+            tol,
+            (1e-13..=1e-3).contains(&tol),
+            "a relative error per step from 1e-13 to 1e-3",
+        )
+    }
+
     /// Check every value against what the physics and the numerics allow.
     pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
         let c = Checker { path };
@@ -90,6 +152,7 @@ impl Scene {
             f.mu_s >= f.mu_k,
             &format!("μ_s ≥ μ_k = {}", f.mu_k),
         )?;
+        self.validate_friction_law(&c)?;
         c.check(
             "track.tilt",
             self.track.tilt,

@@ -7,12 +7,14 @@
 //! - [`sweep`]: running the points (rayon) and the streaming CSV;
 //! - [`merge`]: joining shard outputs into one sweep;
 //! - [`plot`]: the sweep's plots (PNG, SVG);
-//! - [`compare`]: the ROM-vs-3-D report of one scene.
+//! - [`compare`]: the ROM-vs-3-D report of one scene;
+//! - [`laws`]: the friction laws' curves (sliding force, pre-sliding loop).
 
 pub mod calibrate;
 pub mod compare;
 pub mod explain;
 pub mod grid;
+pub mod laws;
 pub mod merge;
 pub mod plot;
 pub mod predict;

@@ -4,14 +4,17 @@
 //!
 //! Variants: the kinematic ROM (tips follow the waveform), the voltage ROM
 //! with μ_s > μ_k (the scene as built), the voltage ROM with μ_s = μ_k, the
-//! 3-D engine, and the calibrated scene. A variant that does not apply to
+//! 3-D engine, the calibrated scene, and the voltage ROM under each friction
+//! law beyond Coulomb (Stribeck, Dahl, LuGre, elasto-plastic; steady
+//! experiments). A variant that does not apply to
 //! an experiment (a voltage variant for the undriven ramp) is left out.
 
 use crate::experiment::{EngineKind, Experiment, Procedure};
 use crate::job::lab::{predict_condition, Readings};
 use crate::job::JobError;
 use crate::plan::Plan;
-use crate::scene::{load_scene, DeviceKind, Scene, TipMode};
+use crate::scene::{load_scene, DeviceKind, LawName, Scene, TipMode};
+use crate::study::laws::{law_curves, write_law_figure, LawCurves};
 use crate::study::predict::predict;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -31,17 +34,41 @@ pub enum Variant {
     Engine3d,
     /// The calibrated scene (reduced-order model).
     Calibrated,
+    /// The voltage ROM under the static Stribeck law.
+    StribeckRom,
+    /// The voltage ROM under Dahl's bristle law.
+    DahlRom,
+    /// The voltage ROM under the LuGre bristle law.
+    LugreRom,
+    /// The voltage ROM under the elasto-plastic bristle law.
+    ElastoplasticRom,
 }
 
 impl Variant {
     /// Every variant, in report order.
-    pub const ALL: [Variant; 5] = [
+    pub const ALL: [Variant; 9] = [
         Variant::KinematicRom,
         Variant::VoltageRom,
         Variant::VoltageRomEqualMu,
         Variant::Engine3d,
         Variant::Calibrated,
+        Variant::StribeckRom,
+        Variant::DahlRom,
+        Variant::LugreRom,
+        Variant::ElastoplasticRom,
     ];
+
+    /// The friction law a law variant puts in the scene (its parameters
+    /// as the scene gives them, else their documented defaults).
+    fn law(&self) -> Option<LawName> {
+        match self {
+            Variant::StribeckRom => Some(LawName::Stribeck),
+            Variant::DahlRom => Some(LawName::Dahl),
+            Variant::LugreRom => Some(LawName::Lugre),
+            Variant::ElastoplasticRom => Some(LawName::Elastoplastic),
+            _ => None,
+        }
+    }
 
     /// Report label.
     pub fn label(&self) -> &'static str {
@@ -51,6 +78,10 @@ impl Variant {
             Variant::VoltageRomEqualMu => "voltage ROM, μ_s = μ_k",
             Variant::Engine3d => "3-D engine",
             Variant::Calibrated => "calibrated scene",
+            Variant::StribeckRom => "voltage ROM, Stribeck law",
+            Variant::DahlRom => "voltage ROM, Dahl law",
+            Variant::LugreRom => "voltage ROM, LuGre law",
+            Variant::ElastoplasticRom => "voltage ROM, elasto-plastic law",
         }
     }
 
@@ -68,6 +99,9 @@ impl Variant {
             Variant::VoltageRom | Variant::VoltageRomEqualMu => plan.voltage_driven(),
             Variant::Engine3d => plan.engine.is_some(),
             Variant::Calibrated => exp.calibrated_path.is_some(),
+            // The laws beside Coulomb's voltage ROM, where it runs a
+            // periodic steady state (not the released ramp).
+            _ => plan.voltage_driven() && exp.file.procedure == Procedure::Steady,
         }
     }
 }
@@ -94,7 +128,11 @@ fn edit(variant: Variant) -> impl Fn(&mut Scene) + Sync {
             m.coupling = [0.0; 2];
         }
         Variant::VoltageRomEqualMu => s.friction.mu_s = s.friction.mu_k,
-        _ => {}
+        law_variant => {
+            if let Some(law) = law_variant.law() {
+                s.friction.law = law;
+            }
+        }
     }
 }
 
@@ -132,6 +170,10 @@ pub struct ExperimentReport {
     pub data: Vec<(String, f64, f64)>,
     /// Per variant.
     pub variants: Vec<VariantResult>,
+    /// The friction laws at the scene's first contact (steady experiments
+    /// with law variants): drawn as `friction_laws_<name>`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub friction_laws: Option<LawCurves>,
 }
 
 /// Run `experiments` against the variants (`skip_3d` leaves the 3-D
@@ -148,6 +190,11 @@ pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentRepo
                 .filter(|v| !(skip_3d && *v == Variant::Engine3d))
                 .filter(|v| base.as_ref().is_some_and(|p| v.applies(exp, p)))
                 .collect();
+            let friction_laws = variants
+                .iter()
+                .any(|v| v.law().is_some())
+                .then(|| base.as_ref().map(law_curves))
+                .flatten();
             let results = variants.par_iter().map(|v| run_variant(exp, *v)).collect();
             ExperimentReport {
                 name: exp.file.name.clone(),
@@ -159,6 +206,7 @@ pub fn validate(experiments: &[Experiment], skip_3d: bool) -> Vec<ExperimentRepo
                     .map(|(_, l, v, s)| (l, v, s))
                     .collect(),
                 variants: results,
+                friction_laws,
             }
         })
         .collect()
@@ -243,6 +291,17 @@ pub fn write_validation(reports: &[ExperimentReport], dir: &Path) -> std::io::Re
     let mut out = vec![json, md];
     for r in reports {
         out.extend(figure(r, dir)?);
+        if let Some(curves) = &r.friction_laws {
+            let title = format!(
+                "{}: friction laws at one contact (sliding: LuGre, elasto-plastic on Stribeck's curve, Dahl on Coulomb's)",
+                r.name
+            );
+            let stem = dir.join(format!("friction_laws_{}", r.name));
+            out.extend(
+                write_law_figure(curves, &stem, &title)
+                    .map_err(|e| std::io::Error::other(e.to_string()))?,
+            );
+        }
     }
     Ok(out)
 }
