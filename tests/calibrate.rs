@@ -215,3 +215,32 @@ fn calibrate_writes_a_scene_that_extends_the_base_with_the_fitted_values() {
     );
     assert!(out.join("calibration.md").exists());
 }
+
+#[test]
+fn calibrate_recovers_a_bristle_stiffness() {
+    // The friction laws' keys are fit keys like any other: data made by the
+    // kinematic tripod under LuGre with σ₀ = 1e6 N/m (v̄ moves by ~2 % per
+    // decade of σ₀ there, ~3 σ of these data) give σ₀ back with χ² → 0.
+    let dir = tempfile::tempdir().unwrap();
+    let probe = synthetic(dir.path(), [0.0; 3]);
+    let lugre = "friction.law=\"lugre\"";
+    let truth = model(&probe, &[lugre, "friction.sigma0=1e6"]);
+    let exp = synthetic(dir.path(), [truth[0], truth[1], truth[2]]);
+    let opts = CalibrationOptions {
+        fits: vec![FitKey::parse("friction.sigma0=3e5:3e6").unwrap()],
+        engine: EngineKind::Rom,
+        starts: 1,
+        iterations: 40,
+        sets: vec![lugre.into()],
+        jacobian_step: 1e-3,
+    };
+    let cal = calibrate(&exp, &opts).unwrap();
+    let f = &cal.fitted[0];
+    let sigma = f.sigma.expect("identifiable");
+    assert!(
+        (f.value - 1e6).abs() <= 0.1 * sigma,
+        "σ₀ {} vs 1e6 (σ {sigma})",
+        f.value
+    );
+    assert!(cal.chi2 < 1e-4, "χ² {}", cal.chi2);
+}
