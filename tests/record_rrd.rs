@@ -286,7 +286,8 @@ fn connect_streams_the_recording_to_a_running_rerun_server() {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let saved = dir.path().join("received.rrd");
-    let mut server = std::process::Command::new("rerun")
+    let mut command = std::process::Command::new("rerun");
+    command
         .args([
             "--port",
             &port.to_string(),
@@ -294,7 +295,18 @@ fn connect_streams_the_recording_to_a_running_rerun_server() {
             saved.to_str().unwrap(),
         ])
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    // The server is stopped by SIGINT below. A test run launched in the
+    // background of a non-interactive shell (`nohup … &`) inherits SIGINT
+    // ignored, and the server would then never finish: restore the default.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        command.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut server = command
         .spawn()
         .expect("the rerun CLI (pip install -r tests/requirements.txt) starts");
     let started = std::time::Instant::now();
