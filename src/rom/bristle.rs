@@ -87,8 +87,7 @@ impl BristleSystem {
 
     /// Coulomb and static levels `(F_c, F_s)` of contact `i`, N.
     fn levels(&self, i: usize) -> (f64, f64) {
-        let c = &self.modal.system().contacts[i];
-        (c.mu_k * c.normal_load, c.mu_s * c.normal_load)
+        self.modal.system().contacts[i].levels()
     }
 
     /// The modal model's part of the state.

@@ -221,9 +221,8 @@ impl ModalSystem {
             return c.kinetic_force(sign);
         }
         let (u, _) = self.contact_motion(i, t, x, 0.0);
-        let v = x[1] - u;
-        let (fc, fs) = (c.mu_k * c.normal_load, c.mu_s * c.normal_load);
-        -self.law.stribeck_curve(fc, fs, v) * sign - self.law.sigma2 * v
+        let (fc, fs) = c.levels();
+        self.law.slip_force(fc, fs, sign, x[1] - u)
     }
 
     /// The prescribed-tip system with the same plant (period, loads, the
@@ -280,7 +279,7 @@ impl ModalSystem {
     /// velocity's rate does, and is read from the samples: at a step's ends
     /// either side's); otherwise a step's last stage is the next step's
     /// first.
-    pub(super) fn rates_jump_at_kinks(&self) -> bool {
+    fn rates_jump_at_kinks(&self) -> bool {
         self.tips
             .iter()
             .any(|tip| matches!(tip, ContactTip::Modal(m) if m.cross.is_some()))
@@ -628,7 +627,7 @@ impl ModalSystem {
     /// Steps a run over `[t_start, t_end]` takes at least: one per input
     /// sample, at most `period / 200` each (reserved up front: a tripod
     /// period is 2000 steps).
-    pub(super) fn steps_estimate(&self, t_start: f64, t_end: f64) -> usize {
+    fn steps_estimate(&self, t_start: f64, t_end: f64) -> usize {
         let h_max = self.system.period() / 200.0;
         let spacing = self
             .tips

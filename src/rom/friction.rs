@@ -111,12 +111,20 @@ impl FrictionLaw {
     /// Steady sliding force on the body at sliding velocity `v ≠ 0`, N:
     /// `−g(v) sgn v − σ₂ v` (Coulomb: `−F_c sgn v`).
     pub fn sliding_force(&self, fc: f64, fs: f64, v: f64) -> f64 {
+        self.slip_force(fc, fs, v.signum(), v)
+    }
+
+    /// The force of a static law on a body sliding in direction `sign`
+    /// (±1) at sliding velocity `v`, N: `−g(v) sign − σ₂ v` (Coulomb:
+    /// `−F_c sign`). The direction is given apart from `v` for the instant
+    /// of a break-away, where `v` is still zero.
+    pub fn slip_force(&self, fc: f64, fs: f64, sign: f64, v: f64) -> f64 {
         let viscous = if self.kind == LawKind::Coulomb {
             0.0
         } else {
             self.sigma2 * v
         };
-        -self.stribeck_curve(fc, fs, v) * v.signum() - viscous
+        -self.stribeck_curve(fc, fs, v) * sign - viscous
     }
 
     /// The bristle rate `ż` (m/s) at deflection `z` (m) and sliding

@@ -35,6 +35,11 @@ impl Contact {
     pub fn static_limit(&self) -> f64 {
         self.mu_s * self.normal_load
     }
+    /// The Coulomb and static levels `(F_c, F_s) = (μ_k N, μ_s N)`, N, that
+    /// every friction law is parameterised by ([`crate::rom::friction`]).
+    pub fn levels(&self) -> (f64, f64) {
+        (self.mu_k * self.normal_load, self.static_limit())
+    }
 }
 
 /// Stick or slip of one contact.

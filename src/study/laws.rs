@@ -49,7 +49,7 @@ pub struct LawCurves {
 pub fn law_curves(plan: &Plan) -> LawCurves {
     let system = plan.device.built.mechanics.system();
     let c = &system.contacts[0];
-    let (fc, fs) = (c.mu_k * c.normal_load, c.mu_s * c.normal_load);
+    let (fc, fs) = c.levels();
     let base = plan.device.built.law.law;
     let vs = base.stribeck_velocity;
     let amplitude = 3.0 * fs / base.sigma0;
