@@ -1,7 +1,8 @@
 //! Event-located step control of the 3-D engine (`engine.min_dt`): base
 //! steps ten times longer than the fixed-step settings, every stick/slip
-//! switch located by rollback and bisection, the drive's turning points
-//! stepped onto.
+//! switch located by rollback and a predicted switch instant, the drive's
+//! turning points stepped onto, the velocity's extremes read at the
+//! pieces' ends.
 
 mod common;
 use common::plan_of;
@@ -73,10 +74,12 @@ fn worst_switch_distance(rom: &[f64], engine: &[f64], period: f64) -> f64 {
 #[test]
 fn tripod_at_a_hundred_steps_per_period_matches_the_rom() {
     // Issue target: v̄ within 0.3 % of the ROM at a base step of 1e-4 s (the
-    // fixed-step setting needs 1e-5 s for 0.14 %). p2p velocity is read on
-    // the base-step grid, and a velocity extreme (a switch) can fall up to
-    // dt/2 from a sample, under-reading each extreme by ≤ μ_k g dt/2: the
-    // bound is μ_k g dt over the p2p.
+    // fixed-step setting needs 1e-5 s for 0.14 %). The p2p velocity counts
+    // the velocity at the end of every piece a base step was cut into, so
+    // its extremes (at switches) are read where they were located: each
+    // within 1.5 min_dt, where the body accelerates at most μ_k g, so the
+    // bound is 2 × 1.5 μ_k g min_dt over the p2p (6e-4; measured 4e-5,
+    // where the base grid alone under-read it by 0.54 %).
     let r = run("tripod.toml", &TRIPOD_EVENTS);
     let rom = r.summary.rom.as_ref().expect("ROM steady state");
     let err = |k: &str| r.summary.relative_error[k];
@@ -86,10 +89,10 @@ fn tripod_at_a_hundred_steps_per_period_matches_the_rom() {
         err("mean_velocity")
     );
     let sc = scene("tripod.toml", &TRIPOD_EVENTS);
-    let sampling = sc.friction.mu_k * GRAVITY * 1e-4 / rom.p2p_velocity;
+    let located = 2.0 * 1.5 * sc.friction.mu_k * GRAVITY * 1e-6 / rom.p2p_velocity;
     assert!(
-        err("p2p_velocity").abs() <= sampling,
-        "p2p off by {:e} > {sampling:e}",
+        err("p2p_velocity").abs() <= located,
+        "p2p off by {:e} > {located:e}",
         err("p2p_velocity")
     );
     // Switches were located: steps were rejected and refined, none slipped
@@ -128,11 +131,13 @@ fn located_switches_fall_where_the_rom_switches() {
 #[test]
 fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
     // Fixed steps of 1e-6 s (the stage's setting before event location);
-    // event-located steps of 1e-5 s must give its v̄ within 0.3 % (measured
-    // 0.07 %). Dual-mode p2p
-    // velocity is a cancellation residual (3 % of v̄) read on each run's own
-    // grid: within the sampling bound μ_k g dt of either (see the tripod
-    // test), taken relative to v̄.
+    // event-located steps of 1e-5 s must give its v̄ within the issue's
+    // 0.3 % (measured 0.10 %). The dual-mode p2p velocity is a
+    // cancellation residual (3 % of v̄) and the fixed step's own p2p is not
+    // converged: 8.57, 8.92 and 8.55 µm/s at 1e-6, 5e-7 and 2.5e-7 s
+    // (measured), as each brief stick at a crossing lands somewhere in its
+    // step. Event location's p2p is converged in its floor (next test) and
+    // must lie within 1 % of the fixed 1e-6 s value (measured +0.29 %).
     let fixed = run(
         "stage.toml",
         &["engine.dt=1e-6", "engine.min_dt=0", "engine.poincare=false"],
@@ -145,10 +150,8 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
         l.mean_velocity,
         f.mean_velocity
     );
-    let sc = scene("stage.toml", &STAGE_EVENTS);
-    let sampling = sc.friction.mu_k * GRAVITY * 1e-5;
     assert!(
-        (l.p2p_velocity - f.p2p_velocity).abs() <= sampling,
+        close(l.p2p_velocity, f.p2p_velocity, 1e-2),
         "p2p {} against {}",
         l.p2p_velocity,
         f.p2p_velocity
@@ -158,12 +161,39 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
 }
 
 #[test]
+fn stage_p2p_converges_with_the_floor() {
+    // Quartering min_dt (2e-7 → 5e-8 s) moves each located extreme by at
+    // most 1.5 × 2e-7 s, at an acceleration of at most μ_k g / sin γ_c (both
+    // stacks' wedged kinetic friction): the p2p may move by twice that
+    // (1.5e-6 m/s, 17 % of it) at most; measured 1e-9 m/s (0.01 %). Held
+    // to 0.1 % of the p2p, as the fixed step's 4 % spread is not.
+    let mut fine = STAGE_EVENTS.to_vec();
+    fine[1] = "engine.min_dt=5e-8";
+    let (a, b) = (
+        run("stage.toml", &STAGE_EVENTS).summary.core,
+        run("stage.toml", &fine).summary.core,
+    );
+    assert!(
+        close(a.p2p_velocity, b.p2p_velocity, 1e-3),
+        "p2p {} at min_dt 2e-7 against {} at 5e-8",
+        a.p2p_velocity,
+        b.p2p_velocity
+    );
+    assert!(
+        close(a.mean_velocity, b.mean_velocity, 1e-4),
+        "v̄ {} against {}",
+        a.mean_velocity,
+        b.mean_velocity
+    );
+}
+
+#[test]
 fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
     // In single mode (φ = 0) one stack's contact grazes: a fixed step of
     // 1e-6 s catches it a step late (v̄ 0.82 % under the event-driven ROM,
-    // measured). Located, at ten times the step, the switch falls within
-    // 1.5 min_dt of where it happens: v̄ within 0.3 % of the ROM (measured
-    // 0.03 %).
+    // measured; +0.66 % at 5e-7 s). Located, at ten times the step, the
+    // switch falls within 1.5 min_dt of where it happens: v̄ within 0.3 %
+    // of the ROM (measured 0.11 %).
     let mut sets = STAGE_EVENTS.to_vec();
     sets.push("drive.phase=0");
     let r = run("stage.toml", &sets);

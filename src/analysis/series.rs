@@ -19,6 +19,10 @@ pub struct Series<'a> {
     /// Per step from sample k to k + 1, `contacts + 1` values: the share
     /// of the step in which any contact stuck, then each contact's.
     pub stick: &'a [f64],
+    /// Per step from sample k to k + 1: the lowest and highest velocity
+    /// along y inside it (the ends of the pieces an event-located step was
+    /// cut into), m/s; empty = the samples `v` are all there is.
+    pub v_range: &'a [[f64; 2]],
     /// Number of contacts.
     pub contacts: usize,
 }
@@ -57,10 +61,13 @@ impl Series<'_> {
         let start = end - n;
         let mean = (self.y[end] - self.y[start]) / self.period;
         let window = start..=end;
+        let inside = self.v_range.get(start..end).unwrap_or(&[]);
         let (lo, hi) = self.v[window.clone()]
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                (a.min(x), b.max(x))
+            .map(|&x| [x, x])
+            .chain(inside.iter().copied())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), [l, h]| {
+                (a.min(l), b.max(h))
             });
         let detrended = window
             .clone()

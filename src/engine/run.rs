@@ -68,6 +68,13 @@ pub struct EngineRun {
     /// sticks for part of it counts for that part; with fixed steps the
     /// shares are the end-of-step states, 0 or 1).
     pub stick_share: Vec<f64>,
+    /// Per driven step (aligned with `records[1..]`): the lowest and
+    /// highest velocity along y of the moving body at the ends of the
+    /// pieces the step was taken in, m/s. With event location the extremes
+    /// of a stick/slip cycle fall at switches inside base steps, which the
+    /// base grid of `records` misses; with fixed steps both equal the
+    /// step's end velocity.
+    pub velocity_range: Vec<[f64; 2]>,
     /// Time step, s.
     pub dt: f64,
     /// Steps taken, rejected and refined while driven.
@@ -181,6 +188,7 @@ pub fn run_engine(
     let mut frames = vec![frame(&stepper.world, 0, &stepper.last)];
     let mut stick_mask = Vec::with_capacity(steps);
     let mut stick_share = Vec::with_capacity(steps * (stepper.last.len() + 1));
+    let mut velocity_range = Vec::with_capacity(steps);
     let mut touched = vec![false; stepper.world.driven.len()];
     let report = (steps / 100).max(1);
     for k in 0..steps {
@@ -193,6 +201,7 @@ pub fn run_engine(
         }
         stick_mask.push(mask);
         stick_share.extend(stepper.stick_shares(t_end - k as f64 * dt));
+        velocity_range.push(stepper.velocity_range);
         records.push(record(&stepper.world, t_end));
         if (k + 1) % contact_every == 0 {
             frames.push(frame(&stepper.world, k + 1, &stepper.last));
@@ -213,6 +222,7 @@ pub fn run_engine(
         initial_position: initial,
         stick_mask,
         stick_share,
+        velocity_range,
         dt,
         steps: stepper.counts,
         switches: stepper.switches,
@@ -238,11 +248,17 @@ pub(super) struct Stepper<'a> {
     /// Per contact: how fast its sliding velocity changed over the last
     /// accepted step, m/s².
     sliding_rate: Vec<f64>,
+    /// Per contact: how fast its friction force over `μ_s N` changed over
+    /// the last accepted step, 1/s.
+    ratio_rate: Vec<f64>,
     /// Accepted steps since the last switch.
     since_switch: usize,
     /// Time in the current base step during which any contact stuck, then
     /// each contact, s.
     stick_time: Vec<f64>,
+    /// Lowest and highest velocity along y at the ends of the accepted
+    /// pieces of the current base step, m/s.
+    velocity_range: [f64; 2],
 }
 
 /// What a rollback restores: the state of [`Stepper`] before a step.
@@ -287,8 +303,10 @@ impl<'a> Stepper<'a> {
             counts: StepCounts::default(),
             switches: Vec::new(),
             sliding_rate: vec![0.0; n],
+            ratio_rate: vec![0.0; n],
             since_switch: 0,
             stick_time: vec![0.0; n + 1],
+            velocity_range: [0.0; 2],
         })
     }
 
@@ -342,11 +360,18 @@ impl<'a> Stepper<'a> {
     /// place every stick/slip switch within a step of at most `min_dt` and
     /// to step onto the drive's turning points.
     ///
-    /// Location is by bisection with rollback: a step in which any contact
+    /// Location is by rollback and prediction: a step in which any contact
     /// changes state is undone (the Rapier sets, narrow phase, islands and
-    /// our contact and tip states are restored from a snapshot) and retaken
-    /// at half the length, until the step that switches is at the floor;
-    /// the rest of the base step is then taken whole (and cut again if
+    /// our contact and tip states are restored from a snapshot), the
+    /// instant of the switch inside it is estimated
+    /// ([`Stepper::switch_estimate`]: where the sliding speed reaches zero,
+    /// or where the friction force reaches `μ_s N`), and the step is
+    /// retaken up to half a floor before that instant; a step of one floor
+    /// then takes the switch. A prediction the motion does not bear out
+    /// (no switch in the floor step, or a switch before it) narrows the
+    /// step known to hold the switch: from there the rest of it is halved,
+    /// or a new prediction made, until the switching step is at the floor.
+    /// The rest of the base step is then taken whole (and cut again if
     /// another switch falls in it).
     ///
     /// The snapshot is skipped when no switch can happen in the step (see
@@ -354,12 +379,14 @@ impl<'a> Stepper<'a> {
     /// as a step.
     pub(super) fn advance(&mut self, t0: f64, t1: f64) {
         self.stick_time.iter_mut().for_each(|s| *s = 0.0);
+        self.velocity_range = [f64::INFINITY, f64::NEG_INFINITY];
         let Some(floor) = self.setup.world.solver.min_dt else {
             let before = self.tracker.states().to_vec();
             self.step(t1, t1 - t0);
             self.counts.taken += 1;
             self.log_switches(&before, t1);
             self.count_stick(t1 - t0);
+            self.note_velocity();
             return;
         };
         let base = t1 - t0;
@@ -367,13 +394,16 @@ impl<'a> Stepper<'a> {
         // Once a switch has been found in this base step, every piece of
         // it is snapshotted (the guard's rate is no guide there).
         let mut locating = false;
+        // The switch being located: its predicted instant and the end of
+        // the shortest step known to hold it, s.
+        let mut target: Option<(f64, f64)> = None;
         while t1 - t > 0.5 * floor {
             let end = self.step_end(t, h, t1, floor);
             let step = end - t;
             let before = self.tracker.states().to_vec();
-            let sliding: Vec<Vector> = self.last.iter().map(|s| Vector::from(s.sliding)).collect();
+            let samples = self.last.clone();
             // A step within 1.5 floors counts as at the floor (so the
-            // halving, whose end may snap onto `t1`, always terminates).
+            // location, whose end may snap onto `t1`, always terminates).
             let above_floor = step > 1.5 * floor;
             let guarded = locating || self.switch_possible(step);
             let snapshot = (above_floor && guarded).then(|| self.snapshot());
@@ -381,24 +411,23 @@ impl<'a> Stepper<'a> {
             let switched = self.tracker.states() != before.as_slice();
             match (switched, snapshot) {
                 (true, Some(s)) => {
+                    let at = t + self.switch_estimate(&samples, &before) * step;
                     self.restore(s);
                     self.counts.rejected += 1;
                     locating = true;
-                    h = (0.5 * step).max(floor);
+                    target = Some((at, end));
+                    // At most three quarters of the rejected step, so that
+                    // a run of poor predictions still closes in on it.
+                    h = approach(at - t, floor).min(0.75 * step);
                     continue;
                 }
                 (true, None) if above_floor => self.counts.unlocated += 1,
                 _ => {}
             }
-            for (rate, (s, old)) in self
-                .sliding_rate
-                .iter_mut()
-                .zip(self.last.iter().zip(&sliding))
-            {
-                *rate = (Vector::from(s.sliding) - *old).length() / step;
-            }
+            self.note_rates(&samples, step);
             self.since_switch = if switched { 0 } else { self.since_switch + 1 };
             self.count_stick(step);
+            self.note_velocity();
             self.counts.taken += 1;
             if step < base * (1.0 - 1e-9) {
                 self.counts.refined += 1;
@@ -407,7 +436,81 @@ impl<'a> Stepper<'a> {
             if switched {
                 self.log_switches(&before, end);
                 h = t1 - t;
+                target = None;
+            } else if let Some((at, bound)) = target {
+                h = if t < at - 0.25 * floor {
+                    approach(at - t, floor)
+                } else {
+                    // Past the predicted instant without the switch: halve
+                    // what is left of the step that holds it.
+                    let half = (0.5 * (bound - t)).max(floor);
+                    target = Some((t + half, bound));
+                    half
+                };
             }
+        }
+    }
+
+    /// Where, as a fraction of the step just taken (and about to be rolled
+    /// back), the first of its switches most likely fell, from the
+    /// contacts before it (`samples`, states `before`) and after it
+    /// (`self.last`): a slipping contact that re-stuck, where its sliding
+    /// speed along its old direction crossed `v_tol` (linear in between);
+    /// a sticking contact that broke away, where its friction force would
+    /// reach `μ_s N` at the rate it rose over the step before (the middle
+    /// of the step when it was not rising, or when an estimate falls
+    /// outside the step).
+    fn switch_estimate(&self, samples: &[ContactSample], before: &[bool]) -> f64 {
+        let states = self.tracker.states();
+        let v_tol = self.tracker.v_tol();
+        let fraction = |i: usize| -> f64 {
+            let (old, new) = (&samples[i], &self.last[i]);
+            let s0 = Vector::from(old.sliding);
+            if !before[i] {
+                let a = s0.length();
+                let b = Vector::from(new.sliding).dot(s0) / a.max(f64::MIN_POSITIVE);
+                return if a - b > 0.0 {
+                    (a - v_tol) / (a - b)
+                } else {
+                    0.5
+                };
+            }
+            let step = self.params.dt;
+            let ratio = self.friction_ratio(i, old);
+            let rise = self.ratio_rate[i] * step;
+            if rise > 0.0 {
+                (1.0 - ratio) / rise
+            } else {
+                0.5
+            }
+        };
+        let inside = |x: f64| if (0.0..1.0).contains(&x) { x } else { 0.5 };
+        (0..states.len())
+            .filter(|&i| states[i] != before[i])
+            .map(|i| inside(fraction(i)))
+            .fold(1.0, f64::min)
+    }
+
+    /// Contact `i`'s friction force over its static limit `μ_s N` (with
+    /// its tip's wear scale) in `sample`.
+    fn friction_ratio(&self, i: usize, sample: &ContactSample) -> f64 {
+        let scale = self.setup.actuators[self.world.driven[i].actuator].friction_scale;
+        let limit = self.setup.world.mu_s * scale * sample.normal_force;
+        if limit > 0.0 {
+            Vector::from(sample.friction).length() / limit
+        } else {
+            0.0
+        }
+    }
+
+    /// After an accepted step of `step` s from the contacts `samples`: how
+    /// fast each contact's sliding velocity and friction ratio changed.
+    fn note_rates(&mut self, samples: &[ContactSample], step: f64) {
+        for i in 0..samples.len() {
+            let (old, new) = (&samples[i], &self.last[i]);
+            self.sliding_rate[i] =
+                (Vector::from(new.sliding) - Vector::from(old.sliding)).length() / step;
+            self.ratio_rate[i] = (self.friction_ratio(i, new) - self.friction_ratio(i, old)) / step;
         }
     }
 
@@ -421,6 +524,15 @@ impl<'a> Stepper<'a> {
         if states.iter().any(|&s| s) {
             self.stick_time[0] += h;
         }
+    }
+
+    /// Widen the base step's velocity range by the velocity after the
+    /// piece just accepted.
+    fn note_velocity(&mut self) {
+        let v = self.velocity_y();
+        let [lo, hi] = &mut self.velocity_range;
+        *lo = lo.min(v);
+        *hi = hi.max(v);
     }
 
     /// The stick shares of the base step of `base` s just advanced: any
@@ -588,6 +700,13 @@ impl<'a> Stepper<'a> {
         self.drives = s.drives;
         self.last = s.last;
     }
+}
+
+/// The next step towards a switch predicted `ahead` s from now: to half a
+/// floor before it (so that a step of one floor then takes it), or one
+/// floor when it is that close.
+fn approach(ahead: f64, floor: f64) -> f64 {
+    (ahead - 0.5 * floor).max(floor)
 }
 
 /// Preload springs: constant forces on the moving body above each actuator's

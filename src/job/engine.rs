@@ -487,6 +487,7 @@ fn series_of<'a>(run: &'a EngineRun, plan: &Plan, y: &'a [f64], v: &'a [f64]) ->
         y,
         v,
         stick: &run.stick_share,
+        v_range: &run.velocity_range,
         contacts: run.contact_names.len(),
     }
 }

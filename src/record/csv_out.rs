@@ -206,6 +206,7 @@ pub fn write_engine_body(
         "t", "x", "y", "z", "vx", "vy", "vz", "yaw", "pitch", "roll", "rom_vy",
     ])
     .map_err(csv_error)?;
+    let mut digits = ryu::Buffer::new();
     for (i, f) in run.frames.iter().enumerate() {
         let r = &run.records[f.step];
         let row = [
@@ -220,9 +221,16 @@ pub fn write_engine_body(
             r.attitude[1],
             r.attitude[2],
         ];
-        let rom = rom_velocity.map_or(String::new(), |v| format!("{:e}", v[i]));
-        w.write_record(row.iter().map(|x| format!("{x:e}")).chain([rom]))
-            .map_err(csv_error)?;
+        for x in row {
+            w.write_field(float_field(&mut digits, x))
+                .map_err(csv_error)?;
+        }
+        match rom_velocity {
+            Some(v) => w.write_field(float_field(&mut digits, v[i])),
+            None => w.write_field(""),
+        }
+        .map_err(csv_error)?;
+        w.write_record(None::<&[u8]>).map_err(csv_error)?;
     }
     w.flush()
 }
@@ -238,6 +246,9 @@ pub fn write_engine_contacts(path: &Path, run: &crate::engine::EngineRun) -> io:
         "stick", "x", "y", "z", "tip_vx", "tip_vy", "tip_vz",
     ];
     w.write_record(header).map_err(csv_error)?;
+    // Ten rows a frame on the stage: formatting was a fifth of a run's
+    // time with `format!`; ryu's shortest digits into one buffer.
+    let mut digits = ryu::Buffer::new();
     for f in &run.frames {
         let t = run.records[f.step].t;
         for (i, s) in f
@@ -246,26 +257,24 @@ pub fn write_engine_contacts(path: &Path, run: &crate::engine::EngineRun) -> io:
             .enumerate()
             .filter(|(i, _)| run.contact_touched[*i])
         {
-            let mut row = vec![
-                format!("{t:e}"),
-                (i + 1).to_string(),
-                run.contact_names[i].clone(),
-                format!("{:e}", s.normal_force),
-            ];
-            row.extend(
-                s.friction
-                    .iter()
-                    .chain(&s.sliding)
-                    .map(|x| format!("{x:e}")),
-            );
-            row.push(if s.stick { "1".into() } else { "0".into() });
-            row.extend(
-                s.point
-                    .iter()
-                    .chain(&s.tip_velocity)
-                    .map(|x| format!("{x:e}")),
-            );
-            w.write_record(&row).map_err(csv_error)?;
+            w.write_field(float_field(&mut digits, t))
+                .map_err(csv_error)?;
+            w.write_field((i + 1).to_string()).map_err(csv_error)?;
+            w.write_field(&run.contact_names[i]).map_err(csv_error)?;
+            let forces = std::iter::once(&s.normal_force)
+                .chain(&s.friction)
+                .chain(&s.sliding);
+            for &x in forces {
+                w.write_field(float_field(&mut digits, x))
+                    .map_err(csv_error)?;
+            }
+            w.write_field(if s.stick { "1" } else { "0" })
+                .map_err(csv_error)?;
+            for &x in s.point.iter().chain(&s.tip_velocity) {
+                w.write_field(float_field(&mut digits, x))
+                    .map_err(csv_error)?;
+            }
+            w.write_record(None::<&[u8]>).map_err(csv_error)?;
         }
     }
     w.flush()
