@@ -217,5 +217,28 @@ fn poincare(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, speed, engine, tips, poincare);
+/// One drive cycle of each shipped scene at its shipped (event-located)
+/// settings with the reach filter on and off (engine::hooks; the results
+/// are bit-identical, tests/engine_tripod.rs): what skipping the narrow
+/// phase for far pairs saves, in the same process.
+fn pairs(c: &mut Criterion) {
+    for name in ["tripod.toml", "stage.toml"] {
+        let (scene, _, filtered) = one_cycle(name);
+        let mut all = filtered.clone();
+        all.world.solver.filter_pairs = false;
+        let mut group = c.benchmark_group(format!("pairs/{}", name.trim_end_matches(".toml")));
+        group.sample_size(20);
+        group.throughput(criterion::Throughput::Elements(
+            scene.drive.frequency as u64,
+        ));
+        for (label, setup) in [("all_pairs", &all), ("reach_filtered", &filtered)] {
+            group.bench_function(label, |b| {
+                b.iter(|| black_box(run_engine(setup, 1000, |_| {}).unwrap().records.len()))
+            });
+        }
+        group.finish();
+    }
+}
+
+criterion_group!(benches, speed, engine, tips, poincare, pairs);
 criterion_main!(benches);

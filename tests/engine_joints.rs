@@ -46,6 +46,7 @@ fn pendulum(joint: &str, limits: &str) -> EngineSetup {
                 contact_damping: 1.0,
                 prediction_distance: 1e-4,
                 min_dt: None,
+                filter_pairs: true,
             },
         },
     }

@@ -177,6 +177,29 @@ fn engine_runs_are_bit_identical() {
 }
 
 #[test]
+fn the_reach_filter_changes_nothing() {
+    // Pairs whose bounding boxes are farther apart than the prediction
+    // distance skip the narrow phase (engine::hooks): Rapier would have
+    // made no contact point for them, so both shipped scenes, event
+    // location and all, must give bit-identical records, contacts and
+    // switches with the filter on and off.
+    for name in ["tripod.toml", "stage.toml"] {
+        let sc = scene(name, &["engine.cycles=3"]);
+        let mut setup = engine_setup(&plan_of(&sc, &scene_path(name))).unwrap();
+        let on = run_engine(&setup, 1, |_| {}).unwrap();
+        setup.world.solver.filter_pairs = false;
+        let off = run_engine(&setup, 1, |_| {}).unwrap();
+        assert!(on.records == off.records, "{name}: records differ");
+        assert!(on.switches == off.switches, "{name}: switches differ");
+        assert_eq!(on.steps, off.steps, "{name}");
+        let contacts = |r: &piezostep::engine::EngineRun| -> Vec<_> {
+            r.frames.iter().map(|f| f.contacts.clone()).collect()
+        };
+        assert!(contacts(&on) == contacts(&off), "{name}: contacts differ");
+    }
+}
+
+#[test]
 fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
     // While every tip slips (the 100 Hz tripod almost always does), Coulomb
     // friction is μ_k ΣN, opposite to the sliding: the body's deceleration

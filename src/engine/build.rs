@@ -497,7 +497,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
             .density(0.0)
             .friction(setup.world.mu_k)
             .restitution(0.0)
-            .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
+            .active_hooks(hooks_of(setup));
         let handle = colliders.insert_with_parent(builder, handles[b], &mut bodies);
         if let Some(a) = actuator {
             driven.push(DrivenCollider {
@@ -510,7 +510,7 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
         }
     }
     if setup.track {
-        add_track(&mut bodies, &mut colliders, setup.world.mu_k);
+        add_track(&mut bodies, &mut colliders, setup);
     }
     let mut joints = ImpulseJointSet::new();
     for j in &joint_plans {
@@ -540,14 +540,24 @@ pub fn build_world(setup: &EngineSetup) -> Result<World, BuildError> {
     })
 }
 
+/// The hooks every collider runs: the tip kinematics and friction, and
+/// the reach filter unless turned off (see [`super::hooks`]).
+fn hooks_of(setup: &EngineSetup) -> ActiveHooks {
+    if setup.world.solver.filter_pairs {
+        ActiveHooks::MODIFY_SOLVER_CONTACTS | ActiveHooks::FILTER_CONTACT_PAIRS
+    } else {
+        ActiveHooks::MODIFY_SOLVER_CONTACTS
+    }
+}
+
 /// The track: a fixed slab whose top face is the plane z = 0.
-fn add_track(bodies: &mut RigidBodySet, colliders: &mut ColliderSet, mu: f64) {
+fn add_track(bodies: &mut RigidBodySet, colliders: &mut ColliderSet, setup: &EngineSetup) {
     let track = bodies.insert(RigidBodyBuilder::fixed());
     let slab = ColliderBuilder::cuboid(0.25, 0.25, 0.005)
         .translation(Vector::new(0.0, 0.0, -0.005))
-        .friction(mu)
+        .friction(setup.world.mu_k)
         .restitution(0.0)
-        .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS);
+        .active_hooks(hooks_of(setup));
     colliders.insert_with_parent(slab, track, bodies);
 }
 

@@ -20,11 +20,23 @@
 //! of `K_t ŝ` (ŝ: sliding direction of body 1 over body 2): the solver's
 //! update is then `−K_t⁻¹ K_t ŝ C = −C ŝ`, capped at `μ_k N`, i.e. exactly
 //! kinetic Coulomb friction, still implicit (stable) in the normal force.
+//!
+//! The hooks also filter contact pairs by reach. Rapier's broad phase
+//! pairs colliders whose bounding boxes, fattened by a skin of 4 % of the
+//! length unit (4 cm in SI), overlap: on the stage 27 pairs, of which 4
+//! (sphere on flank) ever have a contact point; on the tripod 8, of which
+//! 3. The narrow phase ran a full manifold computation (cuboid–cuboid
+//! separating-axis tests, mostly) for every one of them every step.
+//! [`PhysicsHooks::filter_contact_pair`] drops a pair for the step when
+//! the gap between its colliders' tight bounding boxes exceeds the
+//! contact prediction distance: that gap never exceeds the true distance,
+//! so a dropped pair is one for which Rapier would have made no contact
+//! point — the results are unchanged (bit-identical, tested).
 
 use rapier3d_f64::dynamics::RigidBody;
-use rapier3d_f64::geometry::ColliderHandle;
+use rapier3d_f64::geometry::{Aabb, ColliderHandle, SolverFlags};
 use rapier3d_f64::math::Vector;
-use rapier3d_f64::pipeline::{ContactModificationContext, PhysicsHooks};
+use rapier3d_f64::pipeline::{ContactModificationContext, PairFilterContext, PhysicsHooks};
 use std::sync::Mutex;
 
 /// What the hook imposes at one driven collider during the next step.
@@ -68,6 +80,9 @@ pub struct TipHooks {
     /// not a hash).
     index: Vec<Option<usize>>,
     tips: Mutex<Vec<TipContact>>,
+    /// Gap below which a pair of colliders is handed to the narrow phase,
+    /// m (the contact prediction distance).
+    reach: f64,
 }
 
 impl Clone for TipHooks {
@@ -75,13 +90,15 @@ impl Clone for TipHooks {
         TipHooks {
             index: self.index.clone(),
             tips: Mutex::new(self.tips.lock().expect("hook state lock").clone()),
+            reach: self.reach,
         }
     }
 }
 
 impl TipHooks {
-    /// Hooks for the driven colliders `colliders` (in order).
-    pub fn new(colliders: &[ColliderHandle]) -> Self {
+    /// Hooks for the driven colliders `colliders` (in order); pairs farther
+    /// apart than `reach` m get no contact computation.
+    pub fn new(colliders: &[ColliderHandle], reach: f64) -> Self {
         let arena = |c: &ColliderHandle| c.into_raw_parts().0 as usize;
         let mut index = vec![None; colliders.iter().map(|c| arena(c) + 1).max().unwrap_or(0)];
         for (i, c) in colliders.iter().enumerate() {
@@ -90,6 +107,7 @@ impl TipHooks {
         TipHooks {
             index,
             tips: Mutex::new(vec![TipContact::default(); colliders.len()]),
+            reach,
         }
     }
 
@@ -108,7 +126,20 @@ impl TipHooks {
     }
 }
 
+/// Distance between two axis-aligned boxes, m (0 when they overlap): a
+/// lower bound on the distance between any shapes they contain.
+fn box_gap(a: &Aabb, b: &Aabb) -> f64 {
+    let gap = (a.mins - b.maxs).max(b.mins - a.maxs).max(Vector::ZERO);
+    gap.length()
+}
+
 impl PhysicsHooks for TipHooks {
+    fn filter_contact_pair(&self, context: &PairFilterContext) -> Option<SolverFlags> {
+        let aabb = |c: ColliderHandle| context.colliders[c].compute_aabb();
+        let gap = box_gap(&aabb(context.collider1), &aabb(context.collider2));
+        (gap <= self.reach).then(SolverFlags::default)
+    }
+
     fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
         let (slot, sign) = match (self.slot(context.collider1), self.slot(context.collider2)) {
             (Some(i), _) => (i, 1.0),

@@ -59,6 +59,10 @@ pub struct SolverSettings {
     /// Event location: the shortest step a stick/slip switch is located
     /// to, s (`dt` is then the largest step); `None` = fixed steps of `dt`.
     pub min_dt: Option<f64>,
+    /// Skip the narrow phase for collider pairs farther apart than
+    /// `prediction_distance` (see [`hooks`]; results unchanged). `false`
+    /// only to measure what it saves.
+    pub filter_pairs: bool,
 }
 
 /// Everything the engine needs, engine-neutral.

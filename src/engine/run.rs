@@ -283,7 +283,10 @@ impl<'a> Stepper<'a> {
             setup.world.gravity[1],
             setup.world.gravity[2],
         );
-        let hooks = TipHooks::new(&world.driven.iter().map(|d| d.collider).collect::<Vec<_>>());
+        let hooks = TipHooks::new(
+            &world.driven.iter().map(|d| d.collider).collect::<Vec<_>>(),
+            setup.world.solver.prediction_distance,
+        );
         let n = world.driven.len();
         let tracker = ContactTracker::new(
             n,
@@ -506,8 +509,7 @@ impl<'a> Stepper<'a> {
     /// After an accepted step of `step` s from the contacts `samples`: how
     /// fast each contact's sliding velocity and friction ratio changed.
     fn note_rates(&mut self, samples: &[ContactSample], step: f64) {
-        for i in 0..samples.len() {
-            let (old, new) = (&samples[i], &self.last[i]);
+        for (i, (old, new)) in samples.iter().zip(&self.last).enumerate() {
             self.sliding_rate[i] =
                 (Vector::from(new.sliding) - Vector::from(old.sliding)).length() / step;
             self.ratio_rate[i] = (self.friction_ratio(i, new) - self.friction_ratio(i, old)) / step;

@@ -126,6 +126,7 @@ pub fn resolve(
                 contact_damping: e.contact_damping,
                 prediction_distance: e.prediction_distance,
                 min_dt: e.event_location(),
+                filter_pairs: true,
             },
         },
         cycles: e.cycles,
