@@ -27,6 +27,11 @@ fn run(name: &str, sets: &[&str]) -> EngineReport {
     run_3d(&plan_of(&scene(name, sets), &scene_path(name)), |_| {}).expect("engine runs")
 }
 
+/// `a` within `rel` of the reference `b`, else a failure naming `what`.
+fn assert_close(what: &str, a: f64, b: f64, rel: f64) {
+    assert!(close(a, b, rel), "{what} {a} against {b} (allowed {rel:e})");
+}
+
 /// Times within the cycle (s, in [0, T)) at which the ROM's steady cycle
 /// changes a contact's state.
 fn rom_switch_phases(name: &str) -> Vec<f64> {
@@ -144,18 +149,8 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
     );
     let located = run("stage.toml", &STAGE_EVENTS);
     let (f, l) = (&fixed.summary.core, &located.summary.core);
-    assert!(
-        close(l.mean_velocity, f.mean_velocity, 3e-3),
-        "v̄ {} against {}",
-        l.mean_velocity,
-        f.mean_velocity
-    );
-    assert!(
-        close(l.p2p_velocity, f.p2p_velocity, 1e-2),
-        "p2p {} against {}",
-        l.p2p_velocity,
-        f.p2p_velocity
-    );
+    assert_close("v̄", l.mean_velocity, f.mean_velocity, 3e-3);
+    assert_close("p2p", l.p2p_velocity, f.p2p_velocity, 1e-2);
     let n = located.summary.step_counts;
     assert!(n.rejected > 0 && n.refined > 0 && n.unlocated == 0, "{n:?}");
 }
@@ -173,18 +168,8 @@ fn stage_p2p_converges_with_the_floor() {
         run("stage.toml", &STAGE_EVENTS).summary.core,
         run("stage.toml", &fine).summary.core,
     );
-    assert!(
-        close(a.p2p_velocity, b.p2p_velocity, 1e-3),
-        "p2p {} at min_dt 2e-7 against {} at 5e-8",
-        a.p2p_velocity,
-        b.p2p_velocity
-    );
-    assert!(
-        close(a.mean_velocity, b.mean_velocity, 1e-4),
-        "v̄ {} against {}",
-        a.mean_velocity,
-        b.mean_velocity
-    );
+    assert_close("p2p", a.p2p_velocity, b.p2p_velocity, 1e-3);
+    assert_close("v̄", a.mean_velocity, b.mean_velocity, 1e-4);
 }
 
 #[test]
