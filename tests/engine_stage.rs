@@ -314,3 +314,68 @@ fn sphere_height_list_must_name_every_tip_sphere() {
         "{err}"
     );
 }
+
+#[test]
+fn the_weight_follows_the_stage_over_its_stacks() {
+    // The stacks stay where they are while the stage's centre of mass
+    // travels along y, so statics moves the weight onto the stack it moves
+    // toward: the vertical load split (N₂ − N₁)/(N₁ + N₂) changes by 2Δy/L
+    // (L = 12 mm between the stacks). In dual mode a load split leaves a
+    // net friction force alternating each half period, which the pitch
+    // transfer (2 h/L ≈ 0.75 per unit of force at h = 4.5 mm, times μ_k)
+    // feeds back on: the split may grow by up to ~μ_k · 2h/L more. Cycles
+    // 10 and 29 of the shipped dual-mode run (measured: 0.23 % over
+    // 11.3 µm, statics 0.19 %: ratio 1.20): within [0.9, 1.4]. This drift is
+    // what takes the dual-mode v̄ away from model B as the stage travels
+    // (docs/engine.md, "the stage's travel").
+    let sc = scene("stage.toml", &["engine.poincare=false"]);
+    let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();
+    let run = &r.run;
+    let period = 1.0 / sc.drive.frequency;
+    let steps = (period / run.dt).round() as usize;
+    // Mean vertical load of each stack, contact y of each, and the stage's
+    // y over frames in cycle `c`.
+    let cycle = |c: usize| -> ([f64; 2], [f64; 2], f64) {
+        let frames: Vec<_> = run
+            .frames
+            .iter()
+            .filter(|f| f.step > c * steps && f.step <= (c + 1) * steps)
+            .collect();
+        let (mut load, mut y_contact, mut count) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        for f in &frames {
+            for ((s, &a), &t) in f
+                .contacts
+                .iter()
+                .zip(&run.contact_actuators)
+                .zip(&run.contact_touched)
+            {
+                if t {
+                    load[a] += s.normal_force * sc.stage.contact_angle.sin();
+                    y_contact[a] += s.point[1];
+                    count[a] += 1.0;
+                }
+            }
+        }
+        let y = frames
+            .iter()
+            .map(|f| run.records[f.step].position[1])
+            .sum::<f64>()
+            / frames.len() as f64;
+        (load, [y_contact[0] / count[0], y_contact[1] / count[1]], y)
+    };
+    let split = |l: [f64; 2]| (l[1] - l[0]) / (l[0] + l[1]);
+    let ((l10, yc, y10), (l29, _, y29)) = (cycle(10), cycle(29));
+    let spacing = yc[1] - yc[0];
+    let statics = 2.0 * (y29 - y10) / spacing;
+    let measured = split(l29) - split(l10);
+    assert!(
+        spacing > 0.0 && statics > 0.0,
+        "stack 2 lies ahead: {yc:?}, travel {}",
+        y29 - y10
+    );
+    let ratio = measured / statics;
+    assert!(
+        (0.9..=1.4).contains(&ratio),
+        "load split moved {measured:e}, statics {statics:e} (ratio {ratio})"
+    );
+}
