@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{piezostep, plan, scene_path, steady};
+use common::{piezostep, plan, scene_path, steady, validate_json};
 use piezostep::analysis::Approach;
 use piezostep::job::{device, steady_metrics};
 
@@ -274,17 +274,7 @@ fn validate_puts_every_law_beside_coulomb_with_their_curves() {
     // the laws' curves: LuGre's and the elasto-plastic steady force lie on
     // the Stribeck law's curve, Dahl's on Coulomb's.
     let dir = tempfile::tempdir().unwrap();
-    let exp = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/stage_modes.toml");
-    let o = piezostep(&[
-        "validate",
-        exp.to_str().unwrap(),
-        "--skip-3d",
-        "--json",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let j = validate_json("stage_modes.toml", dir.path());
     let report = &j[0];
     for law in ["stribeck_rom", "dahl_rom", "lugre_rom", "elastoplastic_rom"] {
         let v = report["variants"]

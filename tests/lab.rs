@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{piezostep, scene};
+use common::{piezostep, scene, validate_json};
 use piezostep::experiment::{EngineKind, Experiment};
 use piezostep::job::lab::Readings;
 use piezostep::study::calibrate::{calibrate, CalibrationOptions, FitKey};
@@ -319,17 +319,7 @@ fn the_calibrated_tripod_prints_its_measured_velocity_for_any_amplitude() {
 #[test]
 fn validate_reports_the_calibrated_ramp_within_the_videos_resolution() {
     let dir = tempfile::tempdir().unwrap();
-    let exp = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/ramp.toml");
-    let o = piezostep(&[
-        "validate",
-        exp.to_str().unwrap(),
-        "--skip-3d",
-        "--json",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let j = validate_json("ramp.toml", dir.path());
     let ramp = &j[0];
     assert_eq!(ramp["data"].as_array().unwrap().len(), 29);
     // The undriven ramp has no kinematic or voltage variant; with --skip-3d

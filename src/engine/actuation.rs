@@ -340,10 +340,7 @@ impl TipDrives {
                 );
                 let limit: f64 = touching
                     .iter()
-                    .map(|&i| {
-                        let scale = setup.actuators[world.driven[i].actuator].friction_scale;
-                        setup.world.mu_s * scale * samples[i].normal_force
-                    })
+                    .map(|&i| static_limit(setup, world, i, samples[i].normal_force))
                     .sum();
                 if needed.abs() > limit {
                     // Kinetic friction continues the static one: the tip
@@ -533,6 +530,13 @@ fn contact_force(
     }
     let scale = setup.actuators[world.driven[i].actuator].friction_scale;
     -setup.world.mu_k * scale * s.normal_force * sliding.normalize().dot(axis)
+}
+
+/// The static friction limit `μ_s N` of driven contact `i` at a normal
+/// force of `normal_force` N, with its tip's wear scale, N.
+pub(super) fn static_limit(setup: &EngineSetup, world: &World, i: usize, normal_force: f64) -> f64 {
+    let scale = setup.actuators[world.driven[i].actuator].friction_scale;
+    setup.world.mu_s * scale * normal_force
 }
 
 /// Friction force on each actuator's tip along its axis, N: kinetic for

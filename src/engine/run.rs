@@ -1,6 +1,6 @@
 //! Integration settings and the step loop of the 3-D engine.
 
-use super::actuation::TipDrives;
+use super::actuation::{static_limit, TipDrives};
 use super::build::{build_world, BuildError, LinkPlacement, World};
 use super::contacts::{ContactSample, ContactTracker};
 use super::hooks::{TipContact, TipHooks};
@@ -497,8 +497,7 @@ impl<'a> Stepper<'a> {
     /// Contact `i`'s friction force over its static limit `μ_s N` (with
     /// its tip's wear scale) in `sample`.
     fn friction_ratio(&self, i: usize, sample: &ContactSample) -> f64 {
-        let scale = self.setup.actuators[self.world.driven[i].actuator].friction_scale;
-        let limit = self.setup.world.mu_s * scale * sample.normal_force;
+        let limit = static_limit(self.setup, &self.world, i, sample.normal_force);
         if limit > 0.0 {
             Vector::from(sample.friction).length() / limit
         } else {

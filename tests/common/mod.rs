@@ -106,6 +106,25 @@ pub fn piezostep(args: &[&str]) -> std::process::Output {
         .expect("binary runs")
 }
 
+/// `piezostep validate` on the shipped experiment `experiments/<file>`
+/// without the 3-D engine, its JSON report (asserting it succeeded); the
+/// report's files go to `out`.
+pub fn validate_json(file: &str, out: &Path) -> serde_json::Value {
+    let exp = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments")
+        .join(file);
+    let o = piezostep(&[
+        "validate",
+        exp.to_str().unwrap(),
+        "--skip-3d",
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 /// The nine summary keys every engine reports.
 pub const SUMMARY_KEYS: [&str; 9] = [
     "mean_velocity",
