@@ -7,7 +7,7 @@ use common::plan_of;
 use piezostep::job::device;
 
 use piezostep::analysis::steady::cycle_distance;
-use piezostep::analysis::{cycle_metrics, steady_state, Approach, SteadyState};
+use piezostep::analysis::{cycle_metrics, settling, steady_state, Approach, SteadyState};
 use piezostep::rom::Device;
 
 fn both(amplitude: f64) -> (Device, SteadyState, SteadyState, f64) {
@@ -101,4 +101,63 @@ fn the_monodromy_radius_is_the_decay_of_the_run_from_rest() {
         (observed - rho).abs() <= 0.02,
         "decay per cycle {observed:.4} from rest, spectral radius {rho:.4}"
     );
+}
+
+/// `Approach::Settled` (what `rom` runs): the run from rest is the same up
+/// to where it stops, it stops only after settling, κ is the run from
+/// rest's, and the steady cycle appended is the one the run from rest
+/// settles on (the bound of the test above).
+#[test]
+fn settled_keeps_the_settling_transient_and_shoots_the_rest() {
+    let sc = common::scene("tripod_voltage.toml", &[]);
+    let (device, _) = device(&plan_of(&sc, &common::scene_path("tripod_voltage.toml"))).unwrap();
+    let sim = &sc.simulation;
+    let threshold = sc.analysis.settling_threshold;
+    let run = |a| {
+        steady_state(
+            &device,
+            sim.max_cycles,
+            sim.steady_tolerance,
+            sim.samples_per_cycle,
+            a,
+        )
+        .unwrap()
+    };
+    let rest = run(Approach::FromRest);
+    let settled = run(Approach::Settled { threshold });
+    let rho = settled
+        .shooting
+        .as_ref()
+        .expect("the settled run ends in the shot orbit")
+        .spectral_radius;
+    let samples = sim.samples_per_cycle;
+    let kappa_rest = settling(&rest, threshold, samples).cycles.unwrap();
+    let kappa = settling(&settled, threshold, samples).cycles.unwrap();
+    assert_eq!(kappa, kappa_rest, "κ");
+    let from_rest_cycles = settled.cycle_index - 1;
+    assert!(
+        kappa <= from_rest_cycles && settled.cycle_index < rest.cycle_index,
+        "κ {kappa}, settled run from rest {from_rest_cycles} cycles, full run {}",
+        rest.cycle_index
+    );
+    // The same integration up to where the settled run stops from rest
+    // (at that instant the orbit begins).
+    let p = rest.period;
+    for k in 0..1000 {
+        let t = from_rest_cycles as f64 * p * k as f64 / 1000.0;
+        assert_eq!(
+            rest.trajectory.state(t).v,
+            settled.trajectory.state(t).v,
+            "t {t}"
+        );
+    }
+    let tol = sim.steady_tolerance;
+    let bound = 2.0 * tol * scale(&device) * (rho + 0.1) / (1.0 - rho);
+    let sup = (0..=500)
+        .map(|k| {
+            let s = p * k as f64 / 500.0;
+            (rest.velocity(s) - settled.velocity(s)).abs()
+        })
+        .fold(0.0, f64::max);
+    assert!(sup <= bound, "cycles differ by {sup:e} > {bound:e} m/s");
 }

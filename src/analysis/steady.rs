@@ -10,7 +10,9 @@ use crate::rom::{Device, IntegrationError, Trajectory};
 pub struct SteadyState {
     /// The run from rest, `t ∈ [0, cycles · T]`; with
     /// [`Approach::Shooting`], only its last cycles (at least the one
-    /// before the steady cycle, the steady cycle and two after it).
+    /// before the steady cycle, the steady cycle and two after it); with
+    /// [`Approach::Settled`], the run from rest until it settled, then
+    /// three cycles of the shot orbit.
     pub trajectory: Trajectory,
     /// Start time of the steady cycle, s (a multiple of the period).
     pub cycle_start: f64,
@@ -20,14 +22,14 @@ pub struct SteadyState {
     pub converged: bool,
     /// Index (1-based) of the steady cycle.
     pub cycle_index: usize,
-    /// The orbit Newton shooting found, when [`Approach::Shooting`] was
-    /// asked for and succeeded (the run from rest then stops at the cycle
+    /// The orbit Newton shooting found, when [`Approach::Shooting`] or
+    /// [`Approach::Settled`] was asked for and succeeded (the run from rest then stops at the cycle
     /// shooting started from, and the steady cycle follows it).
     pub shooting: Option<ShotOrbit>,
 }
 
 /// How the steady cycle is reached.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Approach {
     /// Cycle after cycle from rest: the whole settling transient is run.
     FromRest,
@@ -37,6 +39,17 @@ pub enum Approach {
     /// fails (no convergence, an unstable orbit, or a cycle that does not
     /// repeat to the tolerance), the run from rest goes on.
     Shooting,
+    /// From rest, kept whole, until the run has settled — some cycle is
+    /// within `threshold` of the first cycle's distance from the steady
+    /// cycle (MODEL §5's κ) — and two cycles agree within [`SHOOT_BELOW`];
+    /// then the steady cycle is the orbit Newton shooting found, appended
+    /// to the run (voltage-driven tips only; otherwise, or if shooting
+    /// fails, as [`Approach::FromRest`]). The settling transient is the
+    /// same as from rest; the slow ring-down tail after it is not run.
+    Settled {
+        /// Settling threshold, a fraction of cycle 1's distance.
+        threshold: f64,
+    },
 }
 
 /// Cycle-to-cycle distance (relative to the tip-velocity range) below which
@@ -81,7 +94,8 @@ pub fn from_rest(
 
 /// [`from_rest`] with the [`Approach`] chosen: the same steady cycle (to
 /// the tolerance), found faster by [`Approach::Shooting`] when only the
-/// steady cycle is wanted (no settling from rest).
+/// steady cycle is wanted (no settling from rest), or by
+/// [`Approach::Settled`] when the settling transient is wanted too.
 pub fn steady_state(
     device: &Device,
     max_cycles: usize,
@@ -93,20 +107,17 @@ pub fn steady_state(
     let period = device.period() * loops as f64;
     let samples = samples * loops;
     let max_cycles = (max_cycles / loops).max(3);
+    let distance = |tr: &Trajectory, a: usize, b: usize| {
+        cycle_distance(tr, a as f64 * period, b as f64 * period, period, samples)
+    };
     let (trajectory, outcome) = run_until_steady(
         device,
-        max_cycles,
-        period,
-        |tr, k| {
-            cycle_distance(
-                tr,
-                (k - 2) as f64 * period,
-                (k - 1) as f64 * period,
-                period,
-                samples,
-            )
+        RunLimits {
+            max_cycles,
+            period,
+            tolerance,
         },
-        tolerance,
+        distance,
         approach,
     )?;
     // Cycle `k` spans [(k − 1) T, k T].
@@ -135,26 +146,42 @@ enum Outcome {
     Shot(usize, ShotOrbit),
 }
 
+/// How long a run from rest may go and when it is steady.
+#[derive(Clone, Copy)]
+struct RunLimits {
+    max_cycles: usize,
+    /// The (loop) period, s.
+    period: f64,
+    /// Cycle-to-cycle distance for "steady", a fraction of the tip-velocity
+    /// range.
+    tolerance: f64,
+}
+
 /// Run from rest for at most `max_cycles` cycles of `period` and find the
-/// first cycle within `tolerance` of its predecessor (`distance(tr, k)`
-/// compares cycles k − 1 and k). A device with voltage-driven tips is run
-/// in chunks and stops two cycles after that one (the shifted Poincaré
-/// maps read the tip state over two periods from the steady cycle's
-/// start): the legs need ~140 of the 400 cycles a tripod scene allows.
-/// Prescribed tips (exact, cheap) run the whole span in one piece.
+/// first cycle within `tolerance` of its predecessor (`distance(tr, a, b)`
+/// compares the cycles starting at `a T` and `b T`). A device with
+/// voltage-driven tips is run in chunks and stops two cycles after that
+/// one (the shifted Poincaré maps read the tip state over two periods from
+/// the steady cycle's start): the legs need ~140 of the 400 cycles a tripod
+/// scene allows. Prescribed tips (exact, cheap) run the whole span in one
+/// piece.
 ///
 /// With [`Approach::Shooting`] only the latest cycles of the run are kept,
 /// and the run may end in the orbit shooting found: the trajectory then
-/// starts one cycle before it.
+/// starts one cycle before it. With [`Approach::Settled`] the whole run is
+/// kept and the orbit is appended once the run has settled on it.
 fn run_until_steady(
     device: &Device,
-    max_cycles: usize,
-    period: f64,
-    distance: impl Fn(&Trajectory, usize) -> f64,
-    tolerance: f64,
+    limits: RunLimits,
+    distance: impl Fn(&Trajectory, usize, usize) -> f64,
     approach: Approach,
 ) -> Result<(Trajectory, Outcome), IntegrationError> {
     const CHUNK: usize = 8;
+    let RunLimits {
+        max_cycles,
+        period,
+        tolerance,
+    } = limits;
     let (lo, hi) = device.system().tip_velocity_range();
     let scale = (hi - lo).max(f64::MIN_POSITIVE);
     // Shooting solves for the modal model's periodic orbit; a bristle
@@ -163,6 +190,10 @@ fn run_until_steady(
         Device::Voltage(m) => Some(&**m),
         Device::Prescribed(_) | Device::Bristle(_) => None,
     };
+    let settle = match approach {
+        Approach::Settled { threshold } => Some(threshold),
+        Approach::FromRest | Approach::Shooting => None,
+    };
     let mut done = if device.modal().is_some() {
         CHUNK.min(max_cycles)
     } else {
@@ -170,12 +201,14 @@ fn run_until_steady(
     };
     let mut tr = device.simulate(0.0, done as f64 * period, 0.0, None)?;
     let mut checked = 2;
-    let mut shoot = approach == Approach::Shooting && modal.is_some();
+    let mut shoot = approach != Approach::FromRest && modal.is_some();
     let mut found: Option<usize> = None;
+    // With `Settled`: the orbit shot, waiting for the run to settle on it.
+    let mut orbit: Option<ShotOrbit> = None;
     loop {
         let mut latest = f64::INFINITY;
         while found.is_none() && checked <= done {
-            latest = distance(&tr, checked);
+            latest = distance(&tr, checked - 2, checked - 1);
             if latest <= tolerance * scale {
                 found = Some(checked);
             }
@@ -185,9 +218,24 @@ fn run_until_steady(
             if latest <= SHOOT_BELOW * scale && done < max_cycles {
                 // One attempt: a failure goes on from rest.
                 shoot = false;
-                if let Some(shot) = shoot_at(m, &tr, done, period, scale, tolerance, &distance)? {
-                    return Ok(shot);
+                let spec = shooting_spec(m, done, period, scale, tolerance);
+                match shoot_at(m, &tr, &spec, tolerance * scale, &distance)? {
+                    Some((shot, cycles)) if settle.is_none() => {
+                        let mut out = tr;
+                        keep_from(&mut out, spec.t0 - period);
+                        out.append(cycles);
+                        return Ok((out, Outcome::Shot(done + 1, shot)));
+                    }
+                    shot => orbit = shot.map(|(o, _)| o),
                 }
+            }
+        }
+        if let (Some(threshold), Some(o), Some(m)) = (settle, &orbit, modal) {
+            let spec = shooting_spec(m, done, period, scale, tolerance);
+            let mut out = tr.clone();
+            out.append(shooting::run_from(m, &spec, &o.state, 3)?);
+            if settled_before(&out, done, threshold, &distance) {
+                return Ok((out, Outcome::Shot(done + 1, o.clone())));
             }
         }
         let finished = found.map_or(done >= max_cycles, |k| done >= (k + 2).min(max_cycles));
@@ -207,42 +255,59 @@ fn run_until_steady(
         done = next;
     }
 }
-
 /// Drop the segments that end before `t`.
 fn keep_from(tr: &mut Trajectory, t: f64) {
     let first = tr.segments.partition_point(|s| s.t1 <= t);
     tr.segments.drain(..first);
 }
 
-/// Newton shooting from the end of cycle `done` of `tr`; the trajectory
-/// (that cycle, then three cycles of the orbit) if the orbit found repeats
-/// to `tolerance`.
-fn shoot_at(
+/// The shooting problem at the end of cycle `done`.
+fn shooting_spec(
     m: &ModalSystem,
-    tr: &Trajectory,
     done: usize,
     period: f64,
     scale: f64,
     tolerance: f64,
-    distance: &impl Fn(&Trajectory, usize) -> f64,
-) -> Result<Option<(Trajectory, Outcome)>, IntegrationError> {
-    let spec = ShootingSpec {
+) -> ShootingSpec {
+    ShootingSpec {
         t0: done as f64 * period,
         period,
         velocity_scale: scale,
         deflection_scale: m.system().peak_tip_amplitude().max(f64::MIN_POSITIVE),
         residual: 0.1 * tolerance,
-    };
+    }
+}
+
+/// Newton shooting from `spec.t0` on `tr`: the orbit and three cycles of
+/// it from `spec.t0`, if the orbit found repeats to `within` (m/s).
+fn shoot_at(
+    m: &ModalSystem,
+    tr: &Trajectory,
+    spec: &ShootingSpec,
+    within: f64,
+    distance: &impl Fn(&Trajectory, usize, usize) -> f64,
+) -> Result<Option<(ShotOrbit, Trajectory)>, IntegrationError> {
     let start = shooting::state_at(m, tr, spec.t0);
-    let Some(orbit) = shooting::shoot(m, &spec, start)? else {
+    let Some(orbit) = shooting::shoot(m, spec, start)? else {
         return Ok(None);
     };
-    let cycles = shooting::run_from(m, &spec, &orbit.state, 3)?;
-    if distance(&cycles, done + 2) > tolerance * scale {
+    let cycles = shooting::run_from(m, spec, &orbit.state, 3)?;
+    let first = (spec.t0 / spec.period).round() as usize;
+    if distance(&cycles, first, first + 1) > within {
         return Ok(None);
     }
-    let mut out = tr.clone();
-    keep_from(&mut out, spec.t0 - period);
-    out.append(cycles);
-    Ok(Some((out, Outcome::Shot(done + 1, orbit))))
+    Ok(Some((orbit, cycles)))
+}
+
+/// Whether a cycle before `done` of `tr` (the run from rest, then the
+/// orbit from cycle `done + 1`) is within `threshold` of cycle 1's
+/// distance from the orbit: settling (MODEL §5) happened in the run.
+fn settled_before(
+    tr: &Trajectory,
+    done: usize,
+    threshold: f64,
+    distance: &impl Fn(&Trajectory, usize, usize) -> f64,
+) -> bool {
+    let first = distance(tr, 0, done);
+    (0..done).any(|k| distance(tr, k, done) <= threshold * first)
 }

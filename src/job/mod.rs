@@ -397,11 +397,15 @@ pub fn run_rom(plan: &Plan, mut progress: impl FnMut(&str)) -> Result<RomReport,
     check_held_on_track(plan)?;
     let (device, input) = device(plan)?;
     progress("steady state");
-    // The run from rest is kept whole (settling is measured on it) and is
-    // sequential; the sensitivity's perturbed plants need only the nominal
-    // inputs, so they run beside it (the same results either way).
+    // The run from rest is kept until it has settled (κ is measured on
+    // it) and is sequential; the sensitivity's perturbed plants need only
+    // the nominal inputs, so they run beside it (the same results either
+    // way).
+    let settled = Approach::Settled {
+        threshold: plan.analysis.settling_threshold,
+    };
     let (nominal, perturbed) = rayon::join(
-        || steady_metrics(&device, &plan.simulation, Approach::FromRest),
+        || steady_metrics(&device, &plan.simulation, settled),
         || perturbed_velocities(plan, input.as_deref()),
     );
     let (steady, metrics) = nominal?;

@@ -90,7 +90,9 @@ pub struct Summary {
     pub frequency: f64,
     /// Whether the run from rest reached a periodic steady state.
     pub steady_converged: bool,
-    /// Index of the steady cycle in the run from rest.
+    /// Index (1-based) of the steady cycle: in the run from rest, or for
+    /// voltage-driven tips the first cycle after the settled run from rest,
+    /// where the orbit shooting found begins.
     pub steady_cycle: usize,
     /// Per contact: fraction of the period sticking.
     pub contact_stick_fraction: Vec<f64>,
