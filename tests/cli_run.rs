@@ -78,6 +78,34 @@ fn run_rejects_a_time_step_too_large_for_the_waveform() {
     }
 }
 
+/// A voltage-driven tip is integrated by the engine step itself: event
+/// location's T/50 does not apply to it, its fastest mode bounds the step
+/// (tripod legs ω = 1501 rad/s: 0.05/ω = 3.3e-5 s; at 1e-4 s with event
+/// location the run was 50 % off its ROM, silently).
+#[test]
+fn run_rejects_a_step_too_large_for_voltage_driven_tips() {
+    let scene = scene_path("tripod_voltage.toml");
+    for sets in [
+        vec!["engine.dt=1e-4", "engine.min_dt=1e-6"],
+        vec!["engine.dt=4e-5"],
+    ] {
+        let mut args = vec!["run", scene.to_str().unwrap(), "--quiet", "--no-rrd"];
+        for s in &sets {
+            args.extend(["--set", s]);
+        }
+        let o = piezostep(&args);
+        assert_eq!(o.status.code(), Some(2), "{sets:?}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            e.contains("engine.dt")
+                && e.contains("0.05/ω = 3.331e-5 s")
+                && e.contains("1501 rad/s")
+                && e.contains("tripod_voltage.toml"),
+            "{e}"
+        );
+    }
+}
+
 #[test]
 fn inspect_prints_the_tree_and_drivable_joints() {
     let m = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/dual_stack_stage.urdf");

@@ -207,7 +207,8 @@ pub struct Engine {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tips: Option<Vec<TipMode>>,
     /// Time step, s: at most T/200 of the drive period with fixed steps;
-    /// with `min_dt` (event location) the largest (base) step, at most T/50.
+    /// with `min_dt` (event location) the largest (base) step, at most T/50;
+    /// with voltage-driven tips also at most 0.05/ω, ω their fastest mode.
     /// Shipped: tripod 1e-4 and stage 1e-5 with event location; the voltage
     /// scenes 1e-5 and 1e-6, fixed (see docs/engine.md).
     pub dt: f64,

@@ -5,6 +5,14 @@ use super::schema::{DeviceKind, Engine, InputName, Scene, TipMode};
 use crate::waveform::{Waveform, WaveformError};
 use std::path::Path;
 
+/// Largest engine step times the fastest voltage-driven tip mode, ω dt (rad):
+/// the co-simulated tip lags its friction forcing by one step, an error
+/// first order in ω dt (the tripod's legs, ω = 1501 rad/s: v̄ +0.3, +0.6,
+/// +1.5, +2.7 % off the ROM at ω dt = 0.0075, 0.015, 0.045, 0.075 with
+/// the dc input; −50 % at 0.15 with event location). 0.05 keeps that
+/// error near 1.5 % and both shipped voltage scenes (0.015 and 0.039).
+pub const TIP_MODE_STEP: f64 = 0.05;
+
 struct Checker<'a> {
     path: &'a Path,
 }
@@ -171,6 +179,9 @@ impl Scene {
             c.positive("scan.y_trans", s.y_trans, "m")?;
             c.count("scan.legs", s.legs, 1, 10_000)?;
         }
+        // Before the engine: its step bound reads the tips' modes scaled
+        // by the imperfections.
+        self.validate_imperfections(&c)?;
         if let Some(e) = &self.engine {
             self.validate_engine(&c, e)?;
         }
@@ -183,7 +194,6 @@ impl Scene {
                     allowed: e.allowed,
                 })?;
         }
-        self.validate_imperfections(&c)?;
         if let Some(r) = &self.release {
             c.check(
                 "release.time",
@@ -296,6 +306,18 @@ impl Scene {
         Ok(())
     }
 
+    /// The fastest natural frequency of the device's voltage-driven tips,
+    /// with the imperfections' `omega_scale`, rad/s.
+    fn fastest_tip_mode(&self) -> f64 {
+        let scale = self.imperfections.omega_scale;
+        match self.device {
+            DeviceKind::Tripod => self.tripod.leg.omega * scale[0],
+            DeviceKind::Stage => (0..2)
+                .map(|i| self.stage.stack.omega[i] * scale[i])
+                .fold(0.0, f64::max),
+        }
+    }
+
     /// Whether any tip is voltage-driven (device-wide or per actuator).
     pub fn voltage_driven(&self) -> bool {
         let device = match self.device {
@@ -397,6 +419,20 @@ impl Scene {
                 self.drive.frequency
             ),
         )?;
+        if self.voltage_driven() {
+            let omega = self.fastest_tip_mode();
+            let limit = TIP_MODE_STEP / omega;
+            c.check(
+                "engine.dt",
+                e.dt,
+                e.dt <= limit,
+                &format!(
+                    "at most {TIP_MODE_STEP}/ω = {limit:.3e} s with voltage-driven tips, ω = {omega} rad/s their fastest mode \
+                     (the engine step integrates the tip, its friction forcing one step behind: \
+                     event location does not refine it, and larger steps were seen 2–50 % off)"
+                ),
+            )?;
+        }
         if let Some(min_dt) = e.min_dt {
             c.check(
                 "engine.min_dt",
