@@ -173,6 +173,30 @@ fn stage_p2p_converges_with_the_floor() {
 }
 
 #[test]
+fn a_switch_that_vanishes_on_retaking_ends_its_location() {
+    // A rejected step is retaken in pieces toward the predicted switch; the
+    // retaken motion may not switch at all (it differs from the rejected
+    // one). Once past the rejected step's end without a switch there is
+    // nothing left to locate: the rest of the base step is taken whole.
+    // Each rejection then costs at most three accepted pieces shorter than
+    // the base step (the approach, the floor piece that switches, the rest
+    // of the base step), so refined ≤ 3 × rejected. Before the fix, the
+    // stage at dt 2e-5 s, min_dt 5e-8 s crept to every base step's end in
+    // floor steps: 11 663 refined for 769 rejected (15×); measured now 1.2×.
+    let n = run(
+        "stage.toml",
+        &[
+            "engine.dt=2e-5",
+            "engine.min_dt=5e-8",
+            "engine.poincare=false",
+        ],
+    )
+    .summary
+    .step_counts;
+    assert!(n.rejected > 0 && n.refined <= 3 * n.rejected, "{n:?}");
+}
+
+#[test]
 fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
     // In single mode (φ = 0) one stack's contact grazes: a fixed step of
     // 1e-6 s catches it a step late (v̄ 0.82 % under the event-driven ROM,

@@ -440,6 +440,12 @@ impl<'a> Stepper<'a> {
                 self.log_switches(&before, end);
                 h = t1 - t;
                 target = None;
+            } else if target.is_some_and(|(_, bound)| t >= bound - 0.5 * floor) {
+                // The step that held the switch is behind without it (the
+                // retaken pieces moved differently): nothing left to
+                // locate there, so the rest of the base step, guarded.
+                target = None;
+                h = t1 - t;
             } else if let Some((at, bound)) = target {
                 h = if t < at - 0.25 * floor {
                     approach(at - t, floor)
