@@ -1,5 +1,6 @@
-//! Event-driven vs fixed-step integration of the reduced-order models, and
-//! the cost of their tip dynamics.
+//! Event-driven vs fixed-step integration of the reduced-order models, the
+//! cost of their tip dynamics, and the voltage-driven `rom` job's steady
+//! state (from rest to the tolerance against settled + shooting).
 //!
 //! Both integrators run the same 5 drive cycles from rest in the same process; the ratio
 //! of their times is the speed-up (the fixed-step one at dt = 1e-7 s, the
@@ -7,7 +8,8 @@
 
 use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, BenchmarkId, Criterion};
-use piezostep::job::device;
+use piezostep::analysis::{steady_state, Approach};
+use piezostep::job::{device, run_rom};
 use piezostep::plan::Plan;
 use piezostep::rom::reference::fixed_step;
 use piezostep::rom::{simulate, FrictionSystem};
@@ -94,5 +96,47 @@ fn tip_dynamics(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, integrators, tip_dynamics);
+/// The steady state the `rom` job needs on the voltage-driven scenes: the
+/// whole run from rest to the steady tolerance (the baseline, what `rom`
+/// ran before session 14) against the run from rest until it has settled
+/// plus the orbit Newton shooting finds (`Approach::Settled`, what `rom`
+/// runs), same process; and the whole `rom` job (maps, sensitivity).
+fn rom_job(c: &mut Criterion) {
+    for name in ["tripod_voltage.toml", "stage_voltage.toml"] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("scenes")
+            .join(name);
+        let scene = load_scene(&path, &[]).expect("shipped scene");
+        let plan = plan_of(&scene, &path);
+        let (device, _) = device(&plan).expect("device builds");
+        let sim = &scene.simulation;
+        let threshold = scene.analysis.settling_threshold;
+        let mut group = c.benchmark_group(format!("rom_job/{}", name.trim_end_matches(".toml")));
+        group.sample_size(10);
+        for (label, approach) in [
+            ("steady_from_rest", Approach::FromRest),
+            ("steady_settled", Approach::Settled { threshold }),
+        ] {
+            group.bench_function(label, |b| {
+                b.iter(|| {
+                    let s = steady_state(
+                        &device,
+                        sim.max_cycles,
+                        sim.steady_tolerance,
+                        sim.samples_per_cycle,
+                        approach,
+                    )
+                    .unwrap();
+                    black_box(s.cycle_index)
+                })
+            });
+        }
+        group.bench_function("whole_job", |b| {
+            b.iter(|| black_box(run_rom(&plan, |_| {}).unwrap().metrics.mean_velocity))
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, integrators, tip_dynamics, rom_job);
 criterion_main!(benches);
