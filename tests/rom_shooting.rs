@@ -10,24 +10,42 @@ use piezostep::analysis::steady::cycle_distance;
 use piezostep::analysis::{cycle_metrics, settling, steady_state, Approach, SteadyState};
 use piezostep::rom::Device;
 
+/// The device of a shipped scene (with `sets`), its scene, and its steady
+/// state by each approach asked for.
+fn steady_by(
+    name: &str,
+    sets: &[&str],
+    approaches: &[Approach],
+) -> (Device, piezostep::scene::Scene, Vec<SteadyState>) {
+    let sc = common::scene(name, sets);
+    let (device, _) = device(&plan_of(&sc, &common::scene_path(name))).unwrap();
+    let sim = &sc.simulation;
+    let runs = approaches
+        .iter()
+        .map(|&a| {
+            steady_state(
+                &device,
+                sim.max_cycles,
+                sim.steady_tolerance,
+                sim.samples_per_cycle,
+                a,
+            )
+            .unwrap()
+        })
+        .collect();
+    (device, sc, runs)
+}
+
 fn both(amplitude: f64) -> (Device, SteadyState, SteadyState, f64) {
     let set = format!("drive.amplitude={amplitude}");
-    let sc = common::scene("lab/tripod_rig.toml", &[&set]);
-    let (device, _) = device(&plan_of(&sc, &common::scene_path("lab/tripod_rig.toml"))).unwrap();
-    let sim = &sc.simulation;
-    let run = |a| {
-        steady_state(
-            &device,
-            sim.max_cycles,
-            sim.steady_tolerance,
-            sim.samples_per_cycle,
-            a,
-        )
-        .unwrap()
-    };
-    let rest = run(Approach::FromRest);
-    let shot = run(Approach::Shooting);
-    (device, rest, shot, sim.steady_tolerance)
+    let (device, sc, mut runs) = steady_by(
+        "lab/tripod_rig.toml",
+        &[&set],
+        &[Approach::FromRest, Approach::Shooting],
+    );
+    let shot = runs.pop().unwrap();
+    let rest = runs.pop().unwrap();
+    (device, rest, shot, sc.simulation.steady_tolerance)
 }
 
 /// The velocity scale of the steady criterion: the tip-velocity range.
@@ -109,22 +127,18 @@ fn the_monodromy_radius_is_the_decay_of_the_run_from_rest() {
 /// settles on (the bound of the test above).
 #[test]
 fn settled_keeps_the_settling_transient_and_shoots_the_rest() {
-    let sc = common::scene("tripod_voltage.toml", &[]);
-    let (device, _) = device(&plan_of(&sc, &common::scene_path("tripod_voltage.toml"))).unwrap();
+    // The shipped threshold (2 %).
+    let threshold = common::scene("tripod_voltage.toml", &[])
+        .analysis
+        .settling_threshold;
+    let (device, sc, mut runs) = steady_by(
+        "tripod_voltage.toml",
+        &[],
+        &[Approach::FromRest, Approach::Settled { threshold }],
+    );
     let sim = &sc.simulation;
-    let threshold = sc.analysis.settling_threshold;
-    let run = |a| {
-        steady_state(
-            &device,
-            sim.max_cycles,
-            sim.steady_tolerance,
-            sim.samples_per_cycle,
-            a,
-        )
-        .unwrap()
-    };
-    let rest = run(Approach::FromRest);
-    let settled = run(Approach::Settled { threshold });
+    let settled = runs.pop().unwrap();
+    let rest = runs.pop().unwrap();
     let rho = settled
         .shooting
         .as_ref()
