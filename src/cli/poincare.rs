@@ -28,10 +28,12 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
     let bar = progress_bar(args, plan.analysis.poincare_shifts as u64);
     bar.set_message("poincare");
     let (device, _) = device(&plan)?;
+    // Only the steady cycle is needed (no settling): shooting reaches it
+    // for voltage-driven tips; prescribed tips run from rest either way.
     let (steady, _) = steady_metrics(
         &device,
         &plan.simulation,
-        crate::analysis::Approach::FromRest,
+        crate::analysis::Approach::Shooting,
     )?;
     let (maps, region) = maps(&device, &plan, &steady, points, || bar.inc(1))?;
     bar.finish_and_clear();
