@@ -197,6 +197,31 @@ fn a_switch_that_vanishes_on_retaking_ends_its_location() {
 }
 
 #[test]
+fn a_rolled_stage_follows_its_turning_friction_at_the_base_step() {
+    // Rolled 2° and tilted 2°, the stage drifts sideways while the tips
+    // reverse along y: the contacts slide in two dimensions and never
+    // stick, and each contact's sliding direction turns through ~π at every
+    // crossing. The hook holds a slipping contact's friction direction
+    // through a step, so steps that turn it by more than TURN_MAX (0.3 rad)
+    // are retaken shorter. At the shipped 1e-5 s base step, v̄ must then be
+    // within the 0.3 % of fixed 1e-6 s steps (measured 0.08 %;
+    // without the turn control 0.53 %; TURN_MAX 0.2, 0.1, 0.05 rad give
+    // 0.15, 0.12, 0.10 %, and the fixed reference itself is 0.06 % from a
+    // 2e-6 s base step).
+    let tilted = ["track.roll=0.0349", "track.tilt=0.0349", "engine.cycles=20"];
+    let with = |extra: &[&'static str]| [&tilted[..], extra].concat();
+    let located = run("stage.toml", &with(&STAGE_EVENTS));
+    let fixed = run(
+        "stage.toml",
+        &with(&["engine.dt=1e-6", "engine.min_dt=0", "engine.poincare=false"]),
+    );
+    let (l, f) = (&located.summary.core, &fixed.summary.core);
+    assert_close("v̄", l.mean_velocity, f.mean_velocity, 3e-3);
+    let n = located.summary.step_counts;
+    assert!(n.rejected > 0 && n.refined > 0, "{n:?}");
+}
+
+#[test]
 fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
     // In single mode (φ = 0) one stack's contact grazes: a fixed step of
     // 1e-6 s catches it a step late (v̄ 0.82 % under the event-driven ROM,

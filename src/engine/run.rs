@@ -135,6 +135,29 @@ pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
     }
 }
 
+/// Largest turn of a slipping contact's sliding direction in one step,
+/// rad. The hook holds each slipping contact's friction direction through
+/// a step, so a contact sliding in two dimensions (a rolled stage drifting
+/// sideways while the tips reverse along y) needs steps short enough to
+/// follow the turn; a step turning it further is retaken shorter. (0.1
+/// rad is more accurate on a rolled stage but also resolves the
+/// transverse sliding transient after the engine Poincaré map's velocity
+/// kick, which moved a single-mode stage map point past its test bound:
+/// docs/benchmarks.md.)
+pub const TURN_MAX: f64 = 0.3;
+
+/// How close to zero the segment from `a` to `b` passes, m/s.
+fn closest_approach(a: Vector, b: Vector) -> f64 {
+    let d = b - a;
+    let dd = d.dot(d);
+    let tau = if dd > 0.0 {
+        (-a.dot(d) / dd).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + d * tau).length()
+}
+
 /// Why a run failed.
 pub type EngineError = BuildError;
 
@@ -144,7 +167,8 @@ pub struct StepCounts {
     /// Steps accepted (base steps and the pieces they were cut into).
     pub taken: usize,
     /// Steps rolled back because a contact switched between stick and
-    /// slip inside them (event location).
+    /// slip inside them (event location), or a slipping contact's sliding
+    /// direction turned by more than [`TURN_MAX`].
     pub rejected: usize,
     /// Accepted steps shorter than the base step `engine.dt`: a switch
     /// being located, or the rest of a base step after one or after a
@@ -251,6 +275,10 @@ pub(super) struct Stepper<'a> {
     /// Per contact: how fast its friction force over `μ_s N` changed over
     /// the last accepted step, 1/s.
     ratio_rate: Vec<f64>,
+    /// Per contact: the part of `sliding_rate` across the sliding
+    /// direction (non-zero only when a contact slides in two dimensions),
+    /// m/s².
+    turning_rate: Vec<f64>,
     /// Accepted steps since the last switch.
     since_switch: usize,
     /// Time in the current base step during which any contact stuck, then
@@ -307,6 +335,7 @@ impl<'a> Stepper<'a> {
             switches: Vec::new(),
             sliding_rate: vec![0.0; n],
             ratio_rate: vec![0.0; n],
+            turning_rate: vec![0.0; n],
             since_switch: 0,
             stick_time: vec![0.0; n + 1],
             velocity_range: [0.0; 2],
@@ -408,7 +437,7 @@ impl<'a> Stepper<'a> {
             // A step within 1.5 floors counts as at the floor (so the
             // location, whose end may snap onto `t1`, always terminates).
             let above_floor = step > 1.5 * floor;
-            let guarded = locating || self.switch_possible(step);
+            let guarded = locating || self.switch_possible(step) || self.turn_possible(step);
             let snapshot = (above_floor && guarded).then(|| self.snapshot());
             self.step(end, step);
             let switched = self.tracker.states() != before.as_slice();
@@ -425,6 +454,18 @@ impl<'a> Stepper<'a> {
                     continue;
                 }
                 (true, None) if above_floor => self.counts.unlocated += 1,
+                (false, Some(s)) => {
+                    let turn = self.sliding_turn(&samples, &before);
+                    if turn > TURN_MAX {
+                        // The friction direction is held through a step:
+                        // retake it short enough to follow the turn.
+                        self.restore(s);
+                        self.counts.rejected += 1;
+                        locating = true;
+                        h = (0.7 * TURN_MAX / turn * step).max(floor);
+                        continue;
+                    }
+                }
                 _ => {}
             }
             self.note_rates(&samples, step);
@@ -515,8 +556,11 @@ impl<'a> Stepper<'a> {
     /// fast each contact's sliding velocity and friction ratio changed.
     fn note_rates(&mut self, samples: &[ContactSample], step: f64) {
         for (i, (old, new)) in samples.iter().zip(&self.last).enumerate() {
-            self.sliding_rate[i] =
-                (Vector::from(new.sliding) - Vector::from(old.sliding)).length() / step;
+            let (s0, s1) = (Vector::from(old.sliding), Vector::from(new.sliding));
+            let change = s1 - s0;
+            self.sliding_rate[i] = change.length() / step;
+            let along = s0.normalize_or_zero();
+            self.turning_rate[i] = (change - along * along.dot(change)).length() / step;
             self.ratio_rate[i] = (self.friction_ratio(i, new) - self.friction_ratio(i, old)) / step;
         }
     }
@@ -617,6 +661,40 @@ impl<'a> Stepper<'a> {
                     && (self.tracker.sticks(i)
                         || Vector::from(s.sliding).length() <= 2.0 * (rate * h + v_tol))
             })
+    }
+
+    /// Whether a contact sliding in two dimensions may turn its sliding
+    /// direction by more than [`TURN_MAX`] in a step of `h` s: its sliding
+    /// velocity, changing at its last rate, could turn by twice that.
+    fn turn_possible(&self, h: f64) -> bool {
+        self.last.iter().enumerate().any(|(i, s)| {
+            let speed = Vector::from(s.sliding).length();
+            s.touching
+                && !self.tracker.sticks(i)
+                && self.turning_rate[i] > 1e-2 * self.sliding_rate[i]
+                && speed * TURN_MAX <= 2.0 * self.sliding_rate[i] * h
+        })
+    }
+
+    /// The largest angle (rad) by which a contact that slipped through the
+    /// step just taken (from `samples`, states `before`) turned its sliding
+    /// direction while sliding in two dimensions: its sliding velocity,
+    /// linear over the step, passed no closer than `v_tol` to zero (a pass
+    /// through zero is a reversal along one line, the switch logic's).
+    fn sliding_turn(&self, samples: &[ContactSample], before: &[bool]) -> f64 {
+        let states = self.tracker.states();
+        let v_tol = self.tracker.v_tol();
+        (0..samples.len())
+            .filter(|&i| !before[i] && !states[i] && samples[i].touching && self.last[i].touching)
+            .map(|i| {
+                (
+                    Vector::from(samples[i].sliding),
+                    Vector::from(self.last[i].sliding),
+                )
+            })
+            .filter(|&(a, b)| closest_approach(a, b) > v_tol)
+            .map(|(a, b)| a.angle_between(b))
+            .fold(0.0, f64::max)
     }
 
     /// Where a step from `t` of at most `h` ends: not past `t1` (nor within
