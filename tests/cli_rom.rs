@@ -259,3 +259,51 @@ fn missing_scene_file_is_a_clear_error() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no/such/scene.toml") && stderr(&o).contains("cannot read"));
 }
+
+#[test]
+fn rom_rejects_a_stage_geometry_it_cannot_model() {
+    // Each refusal names the scene, the key and what is allowed: a stage
+    // so tall that the largest static friction's moment unloads a stack
+    // (h/L · μ_s (P₁ + P₂)/sin γ_c ≥ the lesser load: above 15.8 mm here),
+    // a negative height, loads that follow the friction under a law or tip
+    // mode whose integrator takes fixed loads, and a travel that moves the
+    // whole weight past a stack.
+    let cases: [(&str, &[&str], &str); 5] = [
+        (
+            "stage.toml",
+            &["stage.com_height=0.02"],
+            "leaves both loaded",
+        ),
+        ("stage.toml", &["stage.com_height=-1e-3"], "a height ≥ 0 m"),
+        (
+            "stage.toml",
+            &["stage.com_height=4e-3", "friction.law=\"stribeck\""],
+            "friction.law = \"coulomb\"",
+        ),
+        (
+            "stage_voltage.toml",
+            &["stage.com_height=4e-3"],
+            "stage.tip = \"kinematic\"",
+        ),
+        (
+            "stage.toml",
+            &["stage.travel=0.007"],
+            "leaves both stacks loaded",
+        ),
+    ];
+    for (name, sets, allowed) in cases {
+        let scene = common::scene_path(name);
+        let mut args = vec!["rom", scene.to_str().unwrap(), "--quiet", "--no-rrd"];
+        for s in sets {
+            args.extend(["--set", s]);
+        }
+        let o = piezostep(&args);
+        assert_eq!(o.status.code(), Some(2), "{sets:?} was accepted");
+        let e = String::from_utf8_lossy(&o.stderr);
+        let key = sets[0].split('=').next().unwrap();
+        assert!(
+            e.contains(key) && e.contains(allowed) && e.contains(name),
+            "{sets:?}: {e}"
+        );
+    }
+}

@@ -1,18 +1,20 @@
 //! The 3-D two-stack stage against model B, the groove's wedge, and wear.
 
 mod common;
-use common::{drive_waveform, plan_of};
+use common::{drive_waveform, plan, plan_of};
 
 use common::{scene, scene_path};
 use piezostep::job::engine::run_3d;
+use piezostep::job::run_rom;
 use piezostep::rom::GRAVITY;
 
 #[test]
 fn stage_matches_model_b_in_single_and_dual_mode() {
-    // Tolerances from the issue: v̄ within 2 % of model B at φ = 0 and 1/2,
-    // and at φ = 1/2 the oscillation at most 5 % of the φ = 0 value. At
-    // dt = 1e-6 (2000 steps per period) measured: −0.5 % (φ = 0), −0.4 %
-    // (φ = 1/2), oscillation ratio 0.5 %.
+    // Tolerances from issue 12: v̄ within 1 % of model B at φ = 0 and 1/2,
+    // and at φ = 1/2 the oscillation below 1 % of the φ = 0 value. Model B
+    // is taken at the run's geometry (`rom_stage`, next tests). Measured at
+    // 20 cycles: −0.11 % (φ = 0), +0.14 % (φ = 1/2), oscillation ratio
+    // 0.22 %.
     let single = run_3d(
         &plan_of(
             &scene("stage.toml", &["drive.phase=0", "engine.cycles=20"]),
@@ -31,19 +33,73 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     .unwrap();
     for (name, r) in [("φ = 0", &single), ("φ = 1/2", &dual)] {
         let e = r.summary.relative_error["mean_velocity"];
-        assert!(e.abs() < 0.02, "{name}: v̄ off by {:+.3} %", e * 100.0);
+        assert!(e.abs() < 0.01, "{name}: v̄ off by {:+.3} %", e * 100.0);
     }
     let ratio = dual.summary.core.p2p_velocity / single.summary.core.p2p_velocity;
-    assert!(ratio < 0.05, "dual/single oscillation {ratio}");
+    assert!(ratio < 0.01, "dual/single oscillation {ratio}");
     // Single mode: the p2p velocity itself agrees with model B (3 %).
     assert!(single.summary.relative_error["p2p_velocity"].abs() < 0.03);
-    // Dual mode: model B's oscillation is rounding (< 1e-9 of the peak tip
-    // speed), so no relative error is reported against it.
-    let rom = dual.summary.rom.as_ref().unwrap();
+    // Dual mode: what oscillation is left is the travel's load imbalance,
+    // which model B at the run's geometry has too: within 3 % (measured
+    // −1.3 %). Centred (no travel) model B's is rounding, < 1e-9 of the
+    // peak tip speed.
+    assert!(dual.summary.relative_error["p2p_velocity"].abs() < 0.03);
+    let centred = run_rom(&plan("stage.toml", &[]), |_| {}).unwrap();
     let drive = drive_waveform(&scene("stage.toml", &[]));
-    assert!(rom.p2p_velocity < 1e-9 * drive.peak_velocity());
-    assert!(!dual.summary.relative_error.contains_key("p2p_velocity"));
-    assert!(!dual.summary.relative_error.contains_key("p2p_position"));
+    assert!(centred.metrics.p2p_velocity < 1e-9 * drive.peak_velocity());
+}
+
+#[test]
+fn model_b_at_the_stages_geometry_follows_its_travel_and_its_wear() {
+    // The 3-D stage's loads follow statics (tests below): its weight moves
+    // onto the stack it travels toward (the lever rule over L = 12 mm),
+    // and the friction's pitch moment, the contacts lying h = 4.5 mm below
+    // the centre of mass, moves h F / L more. Model B with fixed loads has
+    // neither; model B at the run's geometry (`rom_stage`: h from the
+    // contacts, the mean travel over the last cycle) has both, and must
+    // reproduce the 3-D v̄ where fixed loads cannot:
+    // - dual mode after 30 and 90 cycles (17 and 52 µm of travel): within
+    //   the issue's 1 % (measured +0.14 %, +0.45 %), where fixed loads are
+    //   −1.2 % and −3.8 % off and worsen with the travel;
+    // - actuator 1 or actuator 2 worn (+50 % friction, 30 cycles): within
+    //   3 % (measured +0.10 %, −1.8 %; the latter v̄ is a small difference,
+    //   −0.08 mm/s against ~3 mm/s tip speeds), where fixed loads give
+    //   +0.296 mm/s for both: the rear stack's wear speeds the stage, the
+    //   front one's reverses it.
+    let cases: [(&[&str], f64); 4] = [
+        (&["engine.cycles=30"], 0.01),
+        (&["engine.cycles=90"], 0.01),
+        (&["engine.friction_scale=[1.5, 1.0]"], 0.03),
+        (&["engine.friction_scale=[1.0, 1.5]"], 0.03),
+    ];
+    for (sets, tol) in cases {
+        let mut all = vec!["engine.poincare=false"];
+        all.extend_from_slice(sets);
+        let p = plan("stage.toml", &all);
+        let r = run_3d(&p, |_| {}).unwrap();
+        let g = r
+            .summary
+            .rom_stage
+            .expect("a kinematic stage run has a geometry");
+        assert!(
+            (g.com_height - 4.53e-3).abs() < 0.02e-3,
+            "{sets:?}: h = {} m",
+            g.com_height
+        );
+        let v3 = r.summary.core.mean_velocity;
+        let at_geometry = r.summary.rom.as_ref().unwrap().mean_velocity;
+        let fixed = run_rom(&p, |_| {}).unwrap().metrics.mean_velocity;
+        assert!(
+            (v3 - at_geometry).abs() < tol * at_geometry.abs(),
+            "{sets:?}: 3-D v̄ {v3:e} vs model B at the geometry {at_geometry:e} (travel {:e} m)",
+            g.travel
+        );
+        // Fixed loads miss by more than the geometry's tolerance.
+        assert!(
+            (v3 - fixed).abs() > tol * fixed.abs(),
+            "{sets:?}: fixed loads {fixed:e} already agree with {v3:e}"
+        );
+    }
 }
 
 #[test]
@@ -83,8 +139,8 @@ fn worn_actuator_pulls_the_stage_toward_its_tip_velocity() {
     // worn spheres on one actuator pull the stage velocity toward that
     // actuator's tip velocity). In dual mode the stage's velocity
     // oscillation then follows ẏ₂ (positive covariance over the last cycle).
-    // (v̄ itself is not compared with model B here: the 3-D stage's pitch
-    // load transfer, tested below, biases it by which actuator is worn.)
+    // (v̄ is compared with model B at the run's geometry above: the pitch
+    // load transfer biases it by which actuator is worn.)
     let sets = ["engine.cycles=20", "engine.friction_scale=[1.0, 1.5]"];
     let sc = scene("stage.toml", &sets);
     let r = run_3d(&plan_of(&sc, &scene_path("stage.toml")), |_| {}).unwrap();

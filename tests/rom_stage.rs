@@ -209,3 +209,77 @@ fn event_driven_agrees_with_fixed_step_at_dt_1e_7() {
         );
     }
 }
+
+/// The stage scene with model B's loads following its geometry: centre of
+/// mass 12 mm above the contacts (a tall stage; the shipped one is 4.5 mm),
+/// moved 50 µm toward stack 2.
+const TALL: [&str; 2] = ["stage.com_height=12e-3", "stage.travel=50e-6"];
+
+#[test]
+fn loads_that_follow_the_friction_keep_the_stage_in_moment_balance() {
+    // Statics of a rigid stage on two supports L apart, its centre of mass
+    // δ toward stack 2 and h above the contacts, friction F along y at the
+    // contacts: (L/2)(P₂ − P₁) = δ W − h F and P₁ + P₂ = W. In dual mode
+    // both contacts slide throughout, so each friction force is
+    // μ_k Pᵢ / sin γ_c and the loads can be read back from the forces.
+    // Every sample of the steady cycle, to 1e-9 of the weight.
+    let mut sets = TALL.to_vec();
+    sets.push("drive.phase=0.5");
+    let sc = scene("stage.toml", &sets);
+    let (_, s, _) = steady("stage.toml", &sets);
+    let p = stage_params(&sc);
+    let (w, l, h, d) = (p.mass * GRAVITY, p.stack_spacing, p.com_height, p.travel);
+    let sin = p.contact_angle.sin();
+    for k in 0..200 {
+        let t = s.cycle_start + s.period * (k as f64 + 0.5) / 200.0;
+        let f = s.trajectory.friction_forces(t);
+        let loads: Vec<f64> = f.iter().map(|fi| fi.abs() * sin / p.mu_k).collect();
+        let net: f64 = f.iter().sum();
+        assert!(
+            (loads[0] + loads[1] - w).abs() < 1e-9 * w,
+            "t = {t}: {loads:?}"
+        );
+        let moment = 0.5 * l * (loads[1] - loads[0]) - (d * w - h * net);
+        assert!(
+            moment.abs() < 1e-9 * w * l,
+            "t = {t}: moment residual {moment:e} N m"
+        );
+    }
+}
+
+#[test]
+fn loads_that_follow_the_friction_agree_between_integrators() {
+    // The event-driven integrator takes the static limit μ_s Σ Pᵢ(F) as a
+    // polynomial along a stick, and the slip acceleration from
+    // F = Σ −μ_k sᵢ Pᵢ(F); the fixed-step reference takes both per step.
+    // The two agree as for fixed loads (the first test's 0.1 % at
+    // dt = 1e-7 s), in dual mode, with one contact stuck while the other
+    // slides (100 Hz, φ = 1/4), and uphill; and the geometry matters: each
+    // v̄ differs from the fixed-load one by more than 5 %.
+    let cases = [
+        vec![],
+        vec![
+            "drive.frequency=100",
+            "drive.phase=0.25",
+            "drive.amplitude=10e-6",
+        ],
+        vec!["drive.phase=0.25", "track.tilt=0.003"],
+    ];
+    for sets in cases {
+        let mut tall = sets.clone();
+        tall.extend_from_slice(&TALL);
+        let sys = stage_system(&stage_params(&scene("stage.toml", &tall)));
+        assert!(sys.transfers_load());
+        let (exact, v_ref) = mean_velocity_exact_and_fixed_step(&sys, 40, 1e-7);
+        assert!(
+            close(v_ref, exact, 1e-3),
+            "{sets:?}: fixed-step {v_ref} vs event-driven {exact}"
+        );
+        let fixed = stage_system(&stage_params(&scene("stage.toml", &sets)));
+        let (flat, _) = mean_velocity_exact_and_fixed_step(&fixed, 40, 1e-5);
+        assert!(
+            !close(exact, flat, 0.05),
+            "{sets:?}: {exact} vs fixed loads {flat}"
+        );
+    }
+}

@@ -142,6 +142,13 @@ fn print_human(s: &EngineSummary, dir: &std::path::Path) {
     if let Some(note) = &s.rom_note {
         println!("  ROM note: {note}");
     }
+    if let Some(g) = &s.rom_stage {
+        println!(
+            "  ROM: model B at the stage's geometry, travel {:.2} µm, centre of mass {:.3} mm above the contacts",
+            g.travel * 1e6,
+            g.com_height * 1e3
+        );
+    }
     println!(
         "  sinking {:.3} µm, yaw {:.2e} rad, lateral drift {:.3} µm, pitch {:.2e} rad",
         s.effects.sinking * 1e6,

@@ -176,6 +176,18 @@ pub struct Effects3d {
     pub roll: f64,
 }
 
+/// Where the stage sits in a 3-D run, the geometry model B's loads depend
+/// on (the ROM compared with the run takes it from here).
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct StageGeometry {
+    /// Height of the stage's centre of mass above its contact points at the
+    /// end of the run, m.
+    pub com_height: f64,
+    /// Mean displacement of the stage along y over the steady cycle from
+    /// where it was placed, m.
+    pub travel: f64,
+}
+
 /// The JSON summary of `piezostep run`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct EngineSummary {
@@ -226,6 +238,10 @@ pub struct EngineSummary {
     /// What the reduced-order model leaves out of this run, if anything.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rom_note: Option<String>,
+    /// The stage's geometry in this run, at which the compared model B
+    /// shares the load between the stacks (stage runs with prescribed tips).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rom_stage: Option<StageGeometry>,
     /// Wall-clock time of the engine run, s.
     pub wall_time: f64,
     /// The last (steady) cycle through the scene's instrument chain.
@@ -302,7 +318,10 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
     let started = std::time::Instant::now();
     let run = run_engine(&setup, e.log_every, |f| progress(run_share * f))?;
     let wall_time = started.elapsed().as_secs_f64();
-    let rom_report = run_rom(plan, |_| {});
+    let per_cycle = (plan.period() / run.dt).round() as usize;
+    let geometry = stage_geometry(plan, &run, per_cycle);
+    let compared = geometry.and_then(|g| plan.at_stage_geometry(g.com_height, g.travel));
+    let rom_report = run_rom(compared.as_ref().unwrap_or(plan), |_| {});
     let rom = rom_report.as_ref().map(|r| Summary::new(r, &plan.name, ""));
     let rom_velocity = match &rom_report {
         Ok(r) => Some(rom_velocity_at_frames(r, &run)?),
@@ -366,6 +385,7 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
         step_counts: run.steps,
         steady: settling.steady,
         rom_note: rom_note(plan, &tips),
+        rom_stage: geometry,
         tips,
         wall_time,
     };
@@ -600,6 +620,34 @@ fn contact_summaries(
             stick_fraction: m.contact_stick_fraction[i],
         })
         .collect()
+}
+
+/// The stage's geometry in `run` for model B (`None` for the tripod and
+/// for voltage-driven stacks, whose reduced model takes fixed loads): the
+/// centre of mass above the mean point of the touching contacts in the
+/// last frame, and its mean travel along y over the last cycle.
+fn stage_geometry(plan: &Plan, run: &EngineRun, per_cycle: usize) -> Option<StageGeometry> {
+    if plan.device.kind() != DeviceKind::Stage || plan.device.built.voltage_driven() {
+        return None;
+    }
+    let frame = run.frames.last()?;
+    let touching: Vec<f64> = frame
+        .contacts
+        .iter()
+        .filter(|c| c.touching)
+        .map(|c| c.point[2])
+        .collect();
+    if touching.is_empty() {
+        return None;
+    }
+    let contact_z = touching.iter().sum::<f64>() / touching.len() as f64;
+    let com_z = run.records[frame.step].position[2];
+    let cycle = &run.records[run.records.len().saturating_sub(per_cycle + 1)..];
+    let mean_y = cycle.iter().map(|r| r.position[1]).sum::<f64>() / cycle.len() as f64;
+    Some(StageGeometry {
+        com_height: com_z - contact_z,
+        travel: mean_y - run.initial_position[1],
+    })
 }
 
 fn effects(run: &EngineRun, per_cycle: usize) -> Effects3d {

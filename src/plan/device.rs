@@ -281,6 +281,8 @@ fn mechanics(
             preload: scene.stage.preload,
             com_offset_y,
             stack_spacing: scene.stage.stack_spacing,
+            com_height: scene.stage.com_height,
+            travel: scene.stage.travel,
             friction_scale: super::engine::friction_scale(scene)
                 .and_then(|s| Some([*s.first()?, *s.get(1)?]))
                 .unwrap_or([1.0, 1.0]),

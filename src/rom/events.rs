@@ -251,11 +251,20 @@ impl<'a> Run<'a> {
     fn advance_stuck(&mut self, tips: &[LocalTip], stuck: &[usize], h: f64) {
         let sys = self.sys;
         let lead = stuck[0];
-        let hold = tips[lead].acceleration.scaled(sys.mass).add_linear(
-            -sys.kinetic_sum(stuck, &self.states) - sys.external_force,
-            0.0,
-        );
-        let limit = sys.static_limit(stuck);
+        // Net friction F = M u̇ − F_ext; the others' kinetic sum K₀ + K₁ F
+        // and the static limit L₀ + L₁ F follow it (fixed loads: K₁ = L₁ = 0).
+        let (k0, k1) = sys.kinetic_sum(stuck, &self.states);
+        let (l0, l1) = sys.static_limit(stuck);
+        let hold = tips[lead]
+            .acceleration
+            .scaled(sys.mass * (1.0 - k1))
+            .add_linear(-k0 - sys.external_force * (1.0 - k1), 0.0);
+        let net = tips[lead]
+            .acceleration
+            .scaled(sys.mass)
+            .add_linear(-sys.external_force, 0.0);
+        let limit_at = |x: f64| l0 + l1 * net.eval(x);
+        let limit = limit_at(0.0);
         if hold.eval(0.0).abs() >= limit {
             // Rounding put the start just past the static limit: break away now.
             let sign = -hold.eval(0.0).signum();
@@ -265,9 +274,14 @@ impl<'a> Run<'a> {
             }
             return;
         }
+        let varying = net.scaled(l1);
         let break_at = [
-            hold.add_linear(-limit, 0.0).first_sign_change(0.0, h),
-            hold.add_linear(limit, 0.0).first_sign_change(0.0, h),
+            hold.add_linear(-l0, 0.0)
+                .sub(&varying)
+                .first_sign_change(0.0, h),
+            hold.add_linear(l0, 0.0)
+                .add(&varying)
+                .first_sign_change(0.0, h),
         ]
         .into_iter()
         .flatten()
@@ -313,7 +327,7 @@ impl<'a> Run<'a> {
                 self.fresh[k] = true;
                 // The flipped kinetic force may exceed what static friction holds.
                 let hold_now = sys.holding_force(lead, stuck, &self.states, self.t);
-                if hold_now.abs() >= limit {
+                if hold_now.abs() >= limit_at(dt) {
                     for &i in stuck {
                         self.states[i] = ContactState::Slip(-hold_now.signum());
                         self.fresh[i] = true;
@@ -347,7 +361,7 @@ impl<'a> Run<'a> {
                 };
             }
             let hold = sys.holding_force(i, &group, &trial, t);
-            if hold.abs() < sys.static_limit(&group) {
+            if hold.abs() < sys.static_limit_at(&group, sys.net_friction_on(i, t)) {
                 self.states = trial;
                 self.fresh.fill(false);
                 for &k in zero {

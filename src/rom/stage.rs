@@ -31,6 +31,13 @@ pub struct StageParams {
     pub com_offset_y: f64,
     /// Distance between the stacks along y, m (stack 1 at −s/2).
     pub stack_spacing: f64,
+    /// Height of the centre of mass above the contact points, m: the net
+    /// friction `F` at the contacts tips the stage and moves `h F / s` of
+    /// vertical load from stack 2 to stack 1 (0 = fixed loads).
+    pub com_height: f64,
+    /// Displacement of the stage along y from where it was placed, m: moves
+    /// weight onto stack 2 by the lever rule when positive.
+    pub travel: f64,
     /// Multiplies μ_s and μ_k at each stack's contacts (wear; 1 = new).
     pub friction_scale: [f64; 2],
     /// Drive of actuator 1 (tip position relative to the base).
@@ -42,10 +49,19 @@ pub struct StageParams {
 impl StageParams {
     /// Vertical load on each actuator, N: the preload (or half the weight
     /// normal to the track each), with the weight re-shared by the lever
-    /// rule when the centre of mass is off centre.
+    /// rule when the centre of mass is off centre (imperfection plus the
+    /// stage's travel), at zero net friction.
     pub fn loads(&self) -> [f64; 2] {
         let weight = self.mass * GRAVITY * self.tilt.cos();
-        lever_loads(self.preload, weight, self.com_offset_y, self.stack_spacing)
+        let offset = self.com_offset_y + self.travel;
+        lever_loads(self.preload, weight, offset, self.stack_spacing)
+    }
+
+    /// Vertical load moved onto stack 1 (from stack 2) per newton of net
+    /// friction on the stage along y, N/N: the moment balance about the
+    /// centre of mass, `(s/2)(P₂ − P₁) = δ W − h F`.
+    pub fn pitch_transfer(&self) -> f64 {
+        self.com_height / self.stack_spacing
     }
 }
 
@@ -72,9 +88,11 @@ pub fn stage_system(p: &StageParams) -> FrictionSystem {
         .iter()
         .zip(p.loads())
         .zip(p.friction_scale)
-        .map(|((tip, load), scale)| Contact {
+        .zip([1.0, -1.0])
+        .map(|(((tip, load), scale), side)| Contact {
             tip: *tip,
             normal_load: load * wedge_factor(p.contact_angle),
+            load_transfer: side * p.pitch_transfer() * wedge_factor(p.contact_angle),
             mu_k: p.mu_k * scale,
             mu_s: p.mu_s * scale,
         })

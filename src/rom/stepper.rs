@@ -31,6 +31,7 @@ pub fn stepper_system(p: &StepperParams) -> FrictionSystem {
         contacts: vec![Contact {
             tip: p.drive.reversed(),
             normal_load: p.total_mass * GRAVITY * p.tilt.cos(),
+            load_transfer: 0.0,
             mu_k: p.mu_k,
             mu_s: p.mu_s,
         }],

@@ -5,6 +5,15 @@
 //! Model A (tripod, tip deflection relative to the body) and model B (stage on
 //! two stack tips, deflection relative to the base) differ only in how they
 //! fill this description; see [`crate::rom::stepper`] and [`crate::rom::stage`].
+//!
+//! A contact's normal load may follow the net friction `F` on the body,
+//! `N_i(F) = N_i + c_i F` (`Contact::load_transfer`): friction acting below
+//! the body's centre of mass tips it, and the moment moves load from one
+//! support to the other (model B with `stage.com_height`). `F` is itself
+//! the sum of the contacts' friction, so the slipping body's acceleration
+//! solves `F = Σ −μ_k s_i (N_i + c_i F)`: still constant between switches,
+//! and the event integrator stays exact. With every `c_i = 0` the loads are
+//! fixed, as MODEL §3/§4 state them.
 
 use crate::waveform::Waveform;
 
@@ -17,8 +26,12 @@ pub struct Contact {
     /// The body velocity at which this contact does not slide, as a waveform:
     /// the stack tip's velocity for model B, `−ẏ_p` for model A.
     pub tip: Waveform,
-    /// Normal force pressing the contact, N.
+    /// Normal force pressing the contact when the net friction on the body
+    /// is zero, N.
     pub normal_load: f64,
+    /// Change of the normal load per newton of net friction force on the
+    /// body along y, N/N (0 = a fixed load; see the module docs).
+    pub load_transfer: f64,
     /// Kinetic friction coefficient.
     pub mu_k: f64,
     /// Static friction coefficient (≥ `mu_k`).
@@ -27,13 +40,17 @@ pub struct Contact {
 
 impl Contact {
     /// Kinetic friction force on the body, N, when the body slides past the
-    /// tip with `sign = sign(v − u)`.
+    /// tip with `sign = sign(v − u)` (at zero net friction).
     pub fn kinetic_force(&self, sign: f64) -> f64 {
         -self.mu_k * self.normal_load * sign
     }
-    /// Largest static friction force, N.
+    /// Largest static friction force, N (at zero net friction).
     pub fn static_limit(&self) -> f64 {
         self.mu_s * self.normal_load
+    }
+    /// Normal load when the net friction on the body is `net_friction` N, N.
+    pub fn load_at(&self, net_friction: f64) -> f64 {
+        self.normal_load + self.load_transfer * net_friction
     }
     /// The Coulomb and static levels `(F_c, F_s) = (μ_k N, μ_s N)`, N, that
     /// every friction law is parameterised by ([`crate::rom::friction`]).
@@ -111,7 +128,7 @@ impl FrictionSystem {
 
     /// Friction force needed to keep the body on the tips of `group` at time
     /// `t`, given the kinetic forces of all other contacts in `states`:
-    /// `F = M u̇ − Σ F_other − F_ext`.
+    /// `F_hold = F − Σ F_other(F)` with the net friction `F = M u̇ − F_ext`.
     pub fn holding_force(
         &self,
         lead: usize,
@@ -119,31 +136,66 @@ impl FrictionSystem {
         states: &[ContactState],
         t: f64,
     ) -> f64 {
-        self.mass * self.contacts[lead].tip.acceleration(t)
-            - self.kinetic_sum(group, states)
-            - self.external_force
+        let (k0, k1) = self.kinetic_sum(group, states);
+        let accel = self.contacts[lead].tip.acceleration(t);
+        // Written so that fixed loads (k1 = 0) round as `M u̇ − Σ − F_ext`.
+        self.mass * (1.0 - k1) * accel - k0 - self.external_force * (1.0 - k1)
     }
 
-    /// Sum of the kinetic forces of the slipping contacts not in `exclude`.
-    pub fn kinetic_sum(&self, exclude: &[usize], states: &[ContactState]) -> f64 {
+    /// Sum of the kinetic forces of the slipping contacts not in `exclude`,
+    /// as `(K₀, K₁)`: the sum is `K₀ + K₁ F` at net friction `F`, N.
+    pub fn kinetic_sum(&self, exclude: &[usize], states: &[ContactState]) -> (f64, f64) {
         states
             .iter()
             .enumerate()
             .filter(|(i, _)| !exclude.contains(i))
-            .map(|(i, s)| match s {
-                ContactState::Slip(sign) => self.contacts[i].kinetic_force(*sign),
-                ContactState::Stick => 0.0,
+            .fold((0.0, 0.0), |(k0, k1), (i, s)| match s {
+                ContactState::Slip(sign) => {
+                    let c = &self.contacts[i];
+                    (
+                        k0 + c.kinetic_force(*sign),
+                        k1 - c.mu_k * c.load_transfer * sign,
+                    )
+                }
+                ContactState::Stick => (k0, k1),
             })
-            .sum()
+    }
+
+    /// Net friction on the body when every contact slips as in `states`, N:
+    /// the solution of `F = K₀ + K₁ F`.
+    pub fn free_friction(&self, states: &[ContactState]) -> f64 {
+        let (k0, k1) = self.kinetic_sum(&[], states);
+        k0 / (1.0 - k1)
     }
 
     /// Body acceleration when every contact slips as in `states`, m/s².
     pub fn free_acceleration(&self, states: &[ContactState]) -> f64 {
-        (self.external_force + self.kinetic_sum(&[], states)) / self.mass
+        (self.external_force + self.free_friction(states)) / self.mass
     }
 
-    /// Combined static limit of a group of contacts, N.
-    pub fn static_limit(&self, group: &[usize]) -> f64 {
-        group.iter().map(|&i| self.contacts[i].static_limit()).sum()
+    /// Net friction on the body while it moves with the tip of `lead` at
+    /// `t`, N: `M u̇ − F_ext`.
+    pub fn net_friction_on(&self, lead: usize, t: f64) -> f64 {
+        self.mass * self.contacts[lead].tip.acceleration(t) - self.external_force
+    }
+
+    /// Combined static limit of a group of contacts, as `(L₀, L₁)`: the
+    /// limit is `L₀ + L₁ F` at net friction `F`, N.
+    pub fn static_limit(&self, group: &[usize]) -> (f64, f64) {
+        group.iter().fold((0.0, 0.0), |(l0, l1), &i| {
+            let c = &self.contacts[i];
+            (l0 + c.static_limit(), l1 + c.mu_s * c.load_transfer)
+        })
+    }
+
+    /// Combined static limit of `group` at net friction `net_friction`, N.
+    pub fn static_limit_at(&self, group: &[usize], net_friction: f64) -> f64 {
+        let (l0, l1) = self.static_limit(group);
+        l0 + l1 * net_friction
+    }
+
+    /// Whether any contact's load follows the net friction.
+    pub fn transfers_load(&self) -> bool {
+        self.contacts.iter().any(|c| c.load_transfer != 0.0)
     }
 }

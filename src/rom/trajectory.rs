@@ -231,19 +231,23 @@ impl Trajectory {
         let stuck: Vec<usize> = (0..seg.states.len())
             .filter(|&i| seg.states[i].is_stick())
             .collect();
-        let holding = match seg.motion {
-            Motion::Stuck { lead } => sys.holding_force(lead, &stuck, &seg.states, t),
-            _ => 0.0,
+        let (holding, net) = match seg.motion {
+            Motion::Stuck { lead } => (
+                sys.holding_force(lead, &stuck, &seg.states, t),
+                sys.net_friction_on(lead, t),
+            ),
+            _ => (0.0, sys.free_friction(&seg.states)),
         };
-        let stuck_load: f64 = stuck.iter().map(|&i| sys.contacts[i].normal_load).sum();
+        let load = |i: usize| sys.contacts[i].load_at(net);
+        let stuck_load: f64 = stuck.iter().map(|&i| load(i)).sum();
         seg.states
             .iter()
             .enumerate()
             .map(|(i, s)| match s {
-                ContactState::Slip(sign) => sys.contacts[i].kinetic_force(*sign),
+                ContactState::Slip(sign) => -sys.contacts[i].mu_k * load(i) * sign,
                 // The split among several sticking contacts is statically
                 // indeterminate; share it by normal load.
-                ContactState::Stick => holding * sys.contacts[i].normal_load / stuck_load,
+                ContactState::Stick => holding * load(i) / stuck_load,
             })
             .collect()
     }

@@ -521,6 +521,18 @@ pub struct Stage {
     /// mounts, ±6 mm): the lever over which model B shares the weight when
     /// the centre of mass is off (`imperfections.com_offset`).
     pub stack_spacing: f64,
+    /// Height of the stage's centre of mass above its contact points, m.
+    /// Friction at the contacts then tips the stage, and the moment moves
+    /// load between the stacks by the lever rule: model B with loads that
+    /// follow the net friction. 0 (the default) = fixed loads, MODEL §1B.
+    /// `piezostep run` takes it from the 3-D model for its comparison.
+    pub com_height: f64,
+    /// The stage's displacement along y from where it was placed, m: model
+    /// B shares the weight between the stacks at this position (the lever
+    /// rule, as for `imperfections.com_offset`). 0 (the default) = centred.
+    /// `piezostep run` compares at the 3-D stage's mean position over its
+    /// last cycle.
+    pub travel: f64,
 }
 
 impl Default for Stage {
@@ -533,6 +545,8 @@ impl Default for Stage {
             input: InputName::Optimal,
             stack: Stack::default(),
             stack_spacing: 0.012,
+            com_height: 0.0,
+            travel: 0.0,
         }
     }
 }

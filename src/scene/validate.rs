@@ -659,8 +659,56 @@ impl Scene {
                 loads.iter().all(|&p| p >= 0.0),
                 &format!("an offset that leaves both stacks loaded (loads {:.3e}, {:.3e} N; the lever is stage.stack_spacing = {} m)", loads[0], loads[1], s.stack_spacing),
             )?;
+            self.validate_stage_geometry(c, weight, m.com_offset[1])?;
         }
         Ok(())
+    }
+
+    /// Model B's stage geometry: the travel leaves both stacks loaded, and
+    /// the friction's pitch moment (`stage.com_height`) cannot unload one.
+    fn validate_stage_geometry(
+        &self,
+        c: &Checker,
+        weight: f64,
+        offset: f64,
+    ) -> Result<(), SceneError> {
+        let s = &self.stage;
+        let loads =
+            crate::rom::stage::lever_loads(s.preload, weight, offset + s.travel, s.stack_spacing);
+        c.check(
+            "stage.travel",
+            s.travel,
+            s.travel.is_finite() && loads.iter().all(|&p| p >= 0.0),
+            &format!("a displacement that leaves both stacks loaded (loads {:.3e}, {:.3e} N with imperfections.com_offset[1] = {offset} m over stage.stack_spacing = {} m)", loads[0], loads[1], s.stack_spacing),
+        )?;
+        let h = s.com_height;
+        c.check(
+            "stage.com_height",
+            h,
+            h.is_finite() && h >= 0.0,
+            "a height ≥ 0 m",
+        )?;
+        if h == 0.0 {
+            return Ok(());
+        }
+        // The largest friction the stage can take, μ_s (P₁ + P₂)/sin γ_c,
+        // moves h/s of itself between the stacks.
+        let shift = h / s.stack_spacing * self.friction.mu_s * (loads[0] + loads[1])
+            / s.contact_angle.sin();
+        let least = loads[0].min(loads[1]);
+        c.check(
+            "stage.com_height",
+            h,
+            shift < least,
+            &format!("a height at which the largest static friction's moment ({shift:.3e} N moved between the stacks) leaves both loaded (the lesser carries {least:.3e} N)"),
+        )?;
+        let coulomb = self.friction.law == crate::scene::schema::LawName::Coulomb;
+        c.check(
+            "stage.com_height",
+            h,
+            coulomb && !self.voltage_driven(),
+            "0 unless stage.tip = \"kinematic\" and friction.law = \"coulomb\" (loads that follow the friction are implemented for model B's exact Coulomb integrator only)",
+        )
     }
 
     fn validate_numerics(&self, c: &Checker) -> Result<(), SceneError> {
