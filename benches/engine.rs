@@ -46,7 +46,7 @@ fn scene_path(name: &str) -> PathBuf {
 /// step of the engine before this work with Rapier's own contact
 /// prediction distance (2 cm: the baseline), the same fixed step with the
 /// engine's 0.1 mm, one solver iteration, event location at a base step
-/// ten times longer, and event location with one iteration.
+/// ten times longer, and event location with two and with one iteration.
 fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
     let (fixed, located) = match name {
         "tripod.toml" => (
@@ -69,7 +69,14 @@ fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
             "fixed_one_iteration",
             with(&fixed, &["engine.solver_iterations=1"]),
         ),
-        ("event_located", located.clone()),
+        (
+            "event_located",
+            with(&located, &["engine.solver_iterations=4"]),
+        ),
+        (
+            "event_located_two_iterations",
+            with(&located, &["engine.solver_iterations=2"]),
+        ),
         (
             "event_located_one_iteration",
             with(&located, &["engine.solver_iterations=1"]),

@@ -151,6 +151,17 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
     let (f, l) = (&fixed.summary.core, &located.summary.core);
     assert_close("v̄", l.mean_velocity, f.mean_velocity, 3e-3);
     assert_close("p2p", l.p2p_velocity, f.p2p_velocity, 1e-2);
+    // Stick fraction: the stage only re-sticks for instants at crossings
+    // (model B: never), each counted for its duration under event location
+    // and for a whole step at fixed steps. Held to the 0.3 % as a
+    // share of the cycle (a relative 0.3 % of a 0.15 % fraction would be
+    // 9 ns per cycle, below any step); measured 0.04 % against 0.15 %.
+    assert!(
+        (l.stick_fraction - f.stick_fraction).abs() <= 3e-3,
+        "stick fraction {} located vs {} fixed",
+        l.stick_fraction,
+        f.stick_fraction
+    );
     let n = located.summary.step_counts;
     assert!(n.rejected > 0 && n.refined > 0 && n.unlocated == 0, "{n:?}");
 }

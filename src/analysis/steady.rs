@@ -203,8 +203,11 @@ fn run_until_steady(
     let mut checked = 2;
     let mut shoot = approach != Approach::FromRest && modal.is_some();
     let mut found: Option<usize> = None;
-    // With `Settled`: the orbit shot, waiting for the run to settle on it.
+    // With `Settled`: the orbit shot, waiting for the run to settle on it,
+    // and the orbit's cycles after the run so far when just shot (the
+    // settled check's first pass needs exactly those).
     let mut orbit: Option<ShotOrbit> = None;
+    let mut fresh: Option<Trajectory> = None;
     loop {
         let mut latest = f64::INFINITY;
         while found.is_none() && checked <= done {
@@ -226,14 +229,23 @@ fn run_until_steady(
                         out.append(cycles);
                         return Ok((out, Outcome::Shot(done + 1, shot)));
                     }
-                    shot => orbit = shot.map(|(o, _)| o),
+                    shot => {
+                        orbit = shot.map(|(o, cycles)| {
+                            fresh = Some(cycles);
+                            o
+                        })
+                    }
                 }
             }
         }
         if let (Some(threshold), Some(o), Some(m)) = (settle, &orbit, modal) {
             let spec = shooting_spec(m, done, period, scale, tolerance);
+            let cycles = match fresh.take() {
+                Some(cycles) => cycles,
+                None => shooting::run_from(m, &spec, &o.state, 3)?,
+            };
             let mut out = tr.clone();
-            out.append(shooting::run_from(m, &spec, &o.state, 3)?);
+            out.append(cycles);
             if settled_before(&out, done, threshold, &distance) {
                 return Ok((out, Outcome::Shot(done + 1, o.clone())));
             }
