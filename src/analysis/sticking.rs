@@ -2,7 +2,9 @@
 //! contact is where static friction could hold the body on that tip, i.e.
 //! where the holding force `|M u̇(t) − F_ext|` is below `μ_s N` (for model A
 //! this is `|ÿ_p| < μ_s g`; for model B it ignores the other contact's
-//! kinetic force). The actual set `S*` is where the body really sticks.
+//! kinetic force, and takes the loads at zero net friction when they follow
+//! the stage's geometry). The actual set `S*` is where the body really
+//! sticks.
 
 use crate::poly::intervals_below;
 use crate::rom::Trajectory;

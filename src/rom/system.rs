@@ -88,7 +88,8 @@ pub struct FrictionSystem {
 }
 
 impl FrictionSystem {
-    /// The largest friction the contacts give while sliding, Σ μ_k N, N. A
+    /// The largest friction the contacts give while sliding, Σ μ_k N (loads
+    /// at zero net friction), N. A
     /// constant `external_force` at least this large keeps a sliding body
     /// accelerating: it never sticks again and has no periodic steady state.
     pub fn kinetic_capacity(&self) -> f64 {
