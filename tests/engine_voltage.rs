@@ -111,15 +111,12 @@ fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
     // in single mode (measured −0.18 %) and 2 % in dual mode (−1.1 %). Model
     // B with prescribed tips misses single mode by 5.5 %: the friction load
     // (K₁ = 1e3 /kg) pushes the stacks off the waveform, which the ROM now
-    // carries too. No `rom_note`: model B takes the scene's tips as they are.
+    // carries too. Model B takes the scene's tips as they are; its note
+    // says only that, with voltage-driven stacks, it keeps fixed loads.
     for (report, tol) in [(&m.single, 0.01), (&m.dual, 0.02)] {
         let e = report.summary.relative_error["mean_velocity"];
         assert!(e.abs() < tol, "3-D vs model B {e:+.4}");
-        assert!(
-            report.summary.rom_note.is_none(),
-            "{:?}",
-            report.summary.rom_note
-        );
+        assert_fixed_load_note(&report.summary);
     }
     let e = m.single.summary.relative_error["mean_velocity"];
     let prescribed = kinematic.rom.as_ref().unwrap().metrics.mean_velocity;
@@ -133,14 +130,14 @@ fn dual_mode_with_voltage_stacks_and_optimal_inputs_cancels_the_oscillation() {
 #[test]
 fn model_b_follows_the_stage_tips_per_stack() {
     // One voltage-driven stack, one kinematic (`engine.tips`): model B takes
-    // the same mix, so the comparison needs no note and v̄ agrees within the
-    // dual-mode 2 % (measured −0.81 %).
+    // the same mix, so the comparison needs no note on the tips (only the
+    // fixed loads') and v̄ agrees within the dual-mode 2 % (measured −0.81 %).
     let r = run(
         "stage_voltage.toml",
         &["engine.tips=[\"voltage\", \"kinematic\"]"],
     );
     let s = &r.summary;
-    assert!(s.rom_note.is_none(), "{:?}", s.rom_note);
+    assert_fixed_load_note(s);
     let e = s.relative_error["mean_velocity"];
     assert!(e.abs() < 0.02, "3-D vs model B {e:+.4}");
     let rom = r.rom.as_ref().unwrap();
@@ -182,4 +179,15 @@ fn modes_and_per_actuator_tips_reject_what_they_cannot_do() {
         err.contains("engine.tips") && err.contains("per actuator (2)"),
         "{err}"
     );
+}
+
+/// The one note a voltage-driven stage run carries: model B keeps fixed
+/// loads there (not the stage's travel and pitch moment), nothing on tips.
+fn assert_fixed_load_note(s: &piezostep::job::engine::EngineSummary) {
+    let note = s.rom_note.as_deref().unwrap_or_default();
+    assert!(
+        note.contains("takes fixed loads") && !note.contains("tips differ"),
+        "{note:?}"
+    );
+    assert!(s.rom_stage.is_none());
 }

@@ -263,16 +263,23 @@ pub struct ObservedDecay {
 
 /// Where the ROM compared with a run differs from it by construction: the
 /// tripod's reduced model lumps the three legs into one, so it cannot
-/// follow per-leg `engine.tips` (the stage's model B takes them per stack).
-fn rom_note(plan: &Plan, tips: &TipsSummary) -> Option<String> {
+/// follow per-leg `engine.tips` (the stage's model B takes them per stack);
+/// model B with voltage-driven stacks takes fixed loads, not the stage's
+/// geometry (`travel`: the run's mean travel over its last cycle, m).
+fn rom_note(plan: &Plan, tips: &TipsSummary, travel: f64) -> Option<String> {
     let lumped = plan.device.built.rom_tips[0];
     let differs = tips.modes.iter().any(|m| *m != lumped);
-    (plan.device.kind() == DeviceKind::Tripod && differs).then(|| {
-        format!(
+    match plan.device.kind() {
+        DeviceKind::Tripod if differs => Some(format!(
             "the ROM's legs follow tripod.tip = \"{}\" for all three; this run's engine.tips differ",
             if lumped == TipMode::Voltage { "voltage" } else { "kinematic" }
-        )
-    })
+        )),
+        DeviceKind::Stage if plan.device.built.voltage_driven() => Some(format!(
+            "model B with voltage-driven stacks takes fixed loads: the stage's travel ({:.2} µm) and the friction's pitch moment, which move load between the stacks, are not in it",
+            travel * 1e6
+        )),
+        _ => None,
+    }
 }
 
 /// A finished 3-D job.
@@ -384,7 +391,7 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
         steps: run.records.len() - 1,
         step_counts: run.steps,
         steady: settling.steady,
-        rom_note: rom_note(plan, &tips),
+        rom_note: rom_note(plan, &tips, travel(&run, per_cycle)),
         rom_stage: geometry,
         tips,
         wall_time,
@@ -642,12 +649,18 @@ fn stage_geometry(plan: &Plan, run: &EngineRun, per_cycle: usize) -> Option<Stag
     }
     let contact_z = touching.iter().sum::<f64>() / touching.len() as f64;
     let com_z = run.records[frame.step].position[2];
-    let cycle = &run.records[run.records.len().saturating_sub(per_cycle + 1)..];
-    let mean_y = cycle.iter().map(|r| r.position[1]).sum::<f64>() / cycle.len() as f64;
     Some(StageGeometry {
         com_height: com_z - contact_z,
-        travel: mean_y - run.initial_position[1],
+        travel: travel(run, per_cycle),
     })
+}
+
+/// Mean displacement of the moving body along y over the last cycle of
+/// `run` (`per_cycle` steps) from where it was placed, m.
+fn travel(run: &EngineRun, per_cycle: usize) -> f64 {
+    let cycle = &run.records[run.records.len().saturating_sub(per_cycle + 1)..];
+    let mean_y = cycle.iter().map(|r| r.position[1]).sum::<f64>() / cycle.len() as f64;
+    mean_y - run.initial_position[1]
 }
 
 fn effects(run: &EngineRun, per_cycle: usize) -> Effects3d {
