@@ -164,6 +164,16 @@ fn markdown(report: &EngineReport, c: &Comparison) -> String {
     if let Some(e) = &s.rom_error {
         md += &format!("\nNo ROM result: {e}\n");
     }
+    if let Some(g) = &s.rom_stage {
+        md += &format!(
+            "\nThe ROM is model B at this run's geometry: the stage {:.3} µm along y from where it was placed (mean over the last cycle), its centre of mass {:.3} mm above the contacts; its stack loads follow that travel and the friction's pitch moment.\n",
+            g.travel * 1e6,
+            g.com_height * 1e3
+        );
+    }
+    if let Some(note) = &s.rom_note {
+        md += &format!("\nROM note: {note}\n");
+    }
     if !s.steady {
         md += "\n**Not steady**: the 3-D run's last two cycles still differ by more than the settling threshold; the 3-D figures describe a transient (raise `engine.cycles`).\n";
     }
