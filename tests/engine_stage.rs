@@ -435,3 +435,23 @@ fn the_weight_follows_the_stage_over_its_stacks() {
         "load split moved {measured:e}, statics {statics:e} (ratio {ratio})"
     );
 }
+
+#[test]
+fn a_geometry_beyond_model_b_is_compared_with_fixed_loads_and_said() {
+    // The centre of mass 5.5 mm toward stack 2 (of 6): stack 1 keeps 4 %
+    // of the weight, and the largest static friction's pitch moment
+    // (h/L · μ_s W / sin γ_c = 14 % of it) would unload it, which model B
+    // cannot follow. The run is compared with fixed loads and says why; at
+    // 1 mm the geometry is used.
+    for (offset, used) in [(5.5e-3, false), (1e-3, true)] {
+        let com = format!("imperfections.com_offset=[0.0, {offset}]");
+        let p = plan(
+            "stage.toml",
+            &[&com, "engine.cycles=4", "engine.poincare=false"],
+        );
+        let s = run_3d(&p, |_| {}).unwrap().summary;
+        assert_eq!(s.rom_stage.is_some(), used, "{offset}: {:?}", s.rom_stage);
+        let note = s.rom_note.unwrap_or_default();
+        assert_eq!(note.contains("unloads a stack"), !used, "{offset}: {note}");
+    }
+}

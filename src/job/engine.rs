@@ -265,11 +265,16 @@ pub struct ObservedDecay {
 /// tripod's reduced model lumps the three legs into one, so it cannot
 /// follow per-leg `engine.tips` (the stage's model B takes them per stack);
 /// model B with voltage-driven stacks takes fixed loads, not the stage's
-/// geometry (`travel`: the run's mean travel over its last cycle, m).
-fn rom_note(plan: &Plan, tips: &TipsSummary, travel: f64) -> Option<String> {
+/// geometry (`travel`: the run's mean travel over its last cycle, m), and
+/// so does model B when that geometry is `beyond` it (a stack unloaded).
+fn rom_note(plan: &Plan, tips: &TipsSummary, travel: f64, beyond: bool) -> Option<String> {
     let lumped = plan.device.built.rom_tips[0];
     let differs = tips.modes.iter().any(|m| *m != lumped);
     match plan.device.kind() {
+        DeviceKind::Stage if beyond => Some(format!(
+            "the stage's geometry (travel {:.2} µm) unloads a stack in model B, which then cannot follow it: compared with fixed loads",
+            travel * 1e6
+        )),
         DeviceKind::Tripod if differs => Some(format!(
             "the ROM's legs follow tripod.tip = \"{}\" for all three; this run's engine.tips differ",
             if lumped == TipMode::Voltage { "voltage" } else { "kinematic" }
@@ -326,8 +331,11 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
     let run = run_engine(&setup, e.log_every, |f| progress(run_share * f))?;
     let wall_time = started.elapsed().as_secs_f64();
     let per_cycle = (plan.period() / run.dt).round() as usize;
-    let geometry = stage_geometry(plan, &run, per_cycle);
-    let compared = geometry.and_then(|g| plan.at_stage_geometry(g.com_height, g.travel));
+    let measured_geometry = stage_geometry(plan, &run, per_cycle);
+    let compared = measured_geometry.and_then(|g| plan.at_stage_geometry(g.com_height, g.travel));
+    // Reported where it was used; a geometry beyond model B gets a note.
+    let geometry = measured_geometry.filter(|_| compared.is_some());
+    let beyond = measured_geometry.is_some() && compared.is_none();
     let rom_report = run_rom(compared.as_ref().unwrap_or(plan), |_| {});
     let rom = rom_report.as_ref().map(|r| Summary::new(r, &plan.name, ""));
     let rom_velocity = match &rom_report {
@@ -391,7 +399,7 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
         steps: run.records.len() - 1,
         step_counts: run.steps,
         steady: settling.steady,
-        rom_note: rom_note(plan, &tips, travel(&run, per_cycle)),
+        rom_note: rom_note(plan, &tips, travel(&run, per_cycle), beyond),
         rom_stage: geometry,
         tips,
         wall_time,

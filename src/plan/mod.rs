@@ -129,11 +129,13 @@ impl Plan {
         Plan::resolve_edited(scene, path, |s| s.drive.phase = 0.0)
     }
 
-    /// The plan with model B's loads taken at a stage geometry (`None` for
-    /// the tripod): the centre of mass `com_height` m above the contacts,
-    /// the stage moved `travel` m along y (see [`crate::rom::stage`]). The
-    /// plant as built changes; the nominal one (what inputs are designed
-    /// for) does not.
+    /// The plan with model B's loads taken at a stage geometry: the centre
+    /// of mass `com_height` m above the contacts, the stage moved `travel`
+    /// m along y (see [`crate::rom::stage`]); `None` for the tripod and for
+    /// a geometry at which model B does not hold (a stack unloaded:
+    /// [`StageParams::geometry_holds`](crate::rom::stage::StageParams::geometry_holds)).
+    /// The plant as built changes; the nominal one (what inputs are
+    /// designed for) does not.
     pub fn at_stage_geometry(&self, com_height: f64, travel: f64) -> Option<Plan> {
         let mut plan = self.clone();
         let Mechanics::Stage(p) = &mut plan.device.built.mechanics else {
@@ -141,7 +143,7 @@ impl Plan {
         };
         p.com_height = com_height;
         p.travel = travel;
-        Some(plan)
+        p.geometry_holds().then_some(plan)
     }
 
     /// Drive period T, s.

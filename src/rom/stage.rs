@@ -57,6 +57,23 @@ impl StageParams {
         lever_loads(self.preload, weight, offset, self.stack_spacing)
     }
 
+    /// Whether model B holds at this geometry: both stacks loaded at zero
+    /// friction, and the largest static friction's pitch moment (with the
+    /// larger wear scale) unloading neither.
+    pub fn geometry_holds(&self) -> bool {
+        let loads = self.loads();
+        let mu_s = self.mu_s * self.friction_scale[0].max(self.friction_scale[1]);
+        let shift = largest_pitch_shift(
+            self.com_height,
+            self.stack_spacing,
+            mu_s,
+            loads,
+            self.contact_angle,
+        );
+        let loaded = loads.iter().all(|&p| p >= 0.0);
+        loaded && (self.com_height == 0.0 || shift < loads[0].min(loads[1]))
+    }
+
     /// Vertical load moved onto stack 1 (from stack 2) per newton of net
     /// friction on the stage along y, N/N: the moment balance about the
     /// centre of mass, `(s/2)(P₂ − P₁) = δ W − h F`.
@@ -73,6 +90,21 @@ pub fn lever_loads(preload: Option<[f64; 2]>, weight: f64, com_offset_y: f64, s:
     let shift = weight * com_offset_y / s;
     let base = preload.unwrap_or([0.5 * weight; 2]);
     [base[0] - shift, base[1] + shift]
+}
+
+/// Vertical load, N, that the largest static friction the stage can take,
+/// `μ_s (P₁ + P₂) / sin γ_c` (`loads` at zero friction), moves between the
+/// stacks through its pitch moment when the centre of mass is `com_height`
+/// m above the contacts and the stacks `spacing` m apart. Model B's
+/// geometry holds while this stays below the lesser of the loads.
+pub fn largest_pitch_shift(
+    com_height: f64,
+    spacing: f64,
+    mu_s: f64,
+    loads: [f64; 2],
+    contact_angle: f64,
+) -> f64 {
+    com_height / spacing * mu_s * (loads[0] + loads[1]) / contact_angle.sin()
 }
 
 /// The wedge factor `1 / sin γ_c` by which the groove multiplies the friction

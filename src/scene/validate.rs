@@ -691,10 +691,21 @@ impl Scene {
         if h == 0.0 {
             return Ok(());
         }
-        // The largest friction the stage can take, μ_s (P₁ + P₂)/sin γ_c,
-        // moves h/s of itself between the stacks.
-        let shift = h / s.stack_spacing * self.friction.mu_s * (loads[0] + loads[1])
-            / s.contact_angle.sin();
+        // The static coefficient of the more worn stack (engine.friction_scale,
+        // which model B applies per stack).
+        let wear = self
+            .engine
+            .as_ref()
+            .and_then(|e| e.friction_scale.as_ref())
+            .and_then(|f| Some(f.first()?.max(*f.get(1)?)))
+            .unwrap_or(1.0);
+        let shift = crate::rom::stage::largest_pitch_shift(
+            h,
+            s.stack_spacing,
+            self.friction.mu_s * wear,
+            loads,
+            s.contact_angle,
+        );
         let least = loads[0].min(loads[1]);
         c.check(
             "stage.com_height",
