@@ -330,7 +330,9 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
     let started = std::time::Instant::now();
     let run = run_engine(&setup, e.log_every, |f| progress(run_share * f))?;
     let wall_time = started.elapsed().as_secs_f64();
-    let per_cycle = (plan.period() / run.dt).round() as usize;
+    let (y, v) = along_y(&run);
+    let series = series_of(&run, plan, &y, &v);
+    let per_cycle = series.steps_per_cycle();
     let measured_geometry = stage_geometry(plan, &run, per_cycle);
     let compared = measured_geometry.and_then(|g| plan.at_stage_geometry(g.com_height, g.travel));
     // Reported where it was used; a geometry beyond model B gets a note.
@@ -342,12 +344,10 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
         Ok(r) => Some(rom_velocity_at_frames(r, &run)?),
         Err(_) => None,
     };
-    let (y, v) = along_y(&run);
-    let series = series_of(&run, plan, &y, &v);
     let metrics = series.last_cycle();
     let settling = series.settling(a.settling_threshold);
     let maps = if e.poincare {
-        let last_cycle = &v[v.len() - 1 - series.steps_per_cycle()..];
+        let last_cycle = &v[v.len() - 1 - per_cycle..];
         let region = map_region(plan, rom_report.as_ref().ok(), &setup, last_cycle);
         let mut done = 0;
         let shifts = a.poincare_shifts;
@@ -379,8 +379,8 @@ pub fn run_3d(plan: &Plan, mut progress: impl FnMut(f64)) -> Result<EngineReport
     let measured = measure_last(plan, &series);
     let summary = EngineSummary {
         measured: measured.as_ref().map(|m| m.summary.clone()),
-        contacts: contact_summaries(&run, &setup, &metrics, series.steps_per_cycle()),
-        effects: effects(&run, series.steps_per_cycle()),
+        contacts: contact_summaries(&run, &setup, &metrics, per_cycle),
+        effects: effects(&run, per_cycle),
         core,
         observed: ObservedDecay {
             fixed_point: series.fixed_point(),

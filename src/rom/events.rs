@@ -361,7 +361,7 @@ impl<'a> Run<'a> {
                 };
             }
             let hold = sys.holding_force(i, &group, &trial, t);
-            if hold.abs() < sys.static_limit_at(&group, sys.net_friction_on(i, t)) {
+            if hold.abs() < sys.static_limit_at(&group, sys.net_friction(tip_acc[i])) {
                 self.states = trial;
                 self.fresh.fill(false);
                 for &k in zero {

@@ -96,13 +96,10 @@ fn step_velocity(
         if !crosses {
             continue;
         }
-        // The net friction that keeps the body on the tip, and the others'
-        // kinetic sum K₀ + K₁ F at it.
+        // What keeps the body on the tip over the step.
         let accel = (tip_next[lead] - v) / dt;
-        let net = sys.mass * accel - sys.external_force;
-        let (k0, k1) = sys.kinetic_sum(group, states);
-        let hold = sys.mass * (1.0 - k1) * accel - k0 - sys.external_force * (1.0 - k1);
-        if hold.abs() <= sys.static_limit_at(group, net) {
+        let hold = sys.holding_at(group, states, accel);
+        if hold.abs() <= sys.static_limit_at(group, sys.net_friction(accel)) {
             for (k, s) in states.iter_mut().enumerate() {
                 *s = if group.contains(&k) {
                     ContactState::Stick

@@ -137,9 +137,16 @@ impl FrictionSystem {
         states: &[ContactState],
         t: f64,
     ) -> f64 {
-        let (k0, k1) = self.kinetic_sum(group, states);
         let accel = self.contacts[lead].tip.acceleration(t);
-        // Written so that fixed loads (k1 = 0) round as `M u̇ − Σ − F_ext`.
+        self.holding_at(group, states, accel)
+    }
+
+    /// Friction force the contacts of `group` must give for the body to
+    /// accelerate at `accel` m/s², the others slipping as in `states`, N:
+    /// `F − (K₀ + K₁ F)` at the net friction `F = M a − F_ext`.
+    pub fn holding_at(&self, group: &[usize], states: &[ContactState], accel: f64) -> f64 {
+        let (k0, k1) = self.kinetic_sum(group, states);
+        // Written so that fixed loads (k1 = 0) round as `M a − Σ − F_ext`.
         self.mass * (1.0 - k1) * accel - k0 - self.external_force * (1.0 - k1)
     }
 
@@ -174,10 +181,10 @@ impl FrictionSystem {
         (self.external_force + self.free_friction(states)) / self.mass
     }
 
-    /// Net friction on the body while it moves with the tip of `lead` at
-    /// `t`, N: `M u̇ − F_ext`.
-    pub fn net_friction_on(&self, lead: usize, t: f64) -> f64 {
-        self.mass * self.contacts[lead].tip.acceleration(t) - self.external_force
+    /// Net friction on the body while it accelerates at `accel` m/s², N:
+    /// `M a − F_ext`.
+    pub fn net_friction(&self, accel: f64) -> f64 {
+        self.mass * accel - self.external_force
     }
 
     /// Combined static limit of a group of contacts, as `(L₀, L₁)`: the

@@ -234,7 +234,7 @@ impl Trajectory {
         let (holding, net) = match seg.motion {
             Motion::Stuck { lead } => (
                 sys.holding_force(lead, &stuck, &seg.states, t),
-                sys.net_friction_on(lead, t),
+                sys.net_friction(sys.contacts[lead].tip.acceleration(t)),
             ),
             _ => (0.0, sys.free_friction(&seg.states)),
         };
