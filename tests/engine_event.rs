@@ -141,8 +141,9 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
     // cancellation residual (3 % of v̄) and the fixed step's own p2p is not
     // converged: 8.57, 8.92 and 8.55 µm/s at 1e-6, 5e-7 and 2.5e-7 s
     // (measured), as each brief stick at a crossing lands somewhere in its
-    // step. Event location's p2p is converged in its floor (next test) and
-    // must lie within 1 % of the fixed 1e-6 s value (measured +0.29 %).
+    // step. Event location's p2p must lie within 1 % of the fixed 1e-6 s
+    // value (measured +0.29 %); it is not converged in its floor either
+    // (next test, and docs/engine.md "Crossings of the stage's stacks").
     let fixed = run(
         "stage.toml",
         &["engine.dt=1e-6", "engine.min_dt=0", "engine.poincare=false"],
@@ -172,7 +173,12 @@ fn stage_p2p_converges_with_the_floor() {
     // most 1.5 × 2e-7 s, at an acceleration of at most μ_k g / sin γ_c (both
     // stacks' wedged kinetic friction): the p2p may move by twice that
     // (1.5e-6 m/s, 17 % of it) at most; measured 1e-9 m/s (0.01 %). Held
-    // to 0.1 % of the p2p, as the fixed step's 4 % spread is not.
+    // to 0.1 % of the p2p, as the fixed step's 4 % spread is not. This pair
+    // agrees by chance: other floors at the same base step give 8.642
+    // (1e-7 s) and 9.397 µm/s (3e-7 s) against 8.593 here — a crossing is
+    // handled as a stick that breaks away at once, after which the
+    // friction follows the sideways sliding for a step (docs/engine.md,
+    // "Crossings of the stage's stacks"; fix prototyped, not landed).
     let mut fine = STAGE_EVENTS.to_vec();
     fine[1] = "engine.min_dt=5e-8";
     let (a, b) = (
