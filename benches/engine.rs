@@ -45,8 +45,11 @@ fn scene_path(name: &str) -> PathBuf {
 /// Engine settings compared per simulated second, per scene: the fixed
 /// step of the engine before this work with Rapier's own contact
 /// prediction distance (2 cm: the baseline), the same fixed step with the
-/// engine's 0.1 mm, one solver iteration, event location at a base step
-/// ten times longer, and event location with two and with one iteration.
+/// engine's 0.1 mm, one solver iteration, event location at the shipped
+/// base step (ten times the fixed one on the tripod, twenty on the stage),
+/// and event location with two and with one iteration; on the stage also
+/// its event location before the step's mean friction (base step 1e-5 s,
+/// floor 2e-7 s: the crossings needed it).
 fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
     let (fixed, located) = match name {
         "tripod.toml" => (
@@ -55,11 +58,11 @@ fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
         ),
         _ => (
             vec!["engine.dt=1e-6", "engine.min_dt=0"],
-            vec!["engine.dt=1e-5", "engine.min_dt=2e-7"],
+            vec!["engine.dt=2e-5", "engine.min_dt=1e-7"],
         ),
     };
     let with = |a: &[&'static str], b: &[&'static str]| [a, b].concat();
-    vec![
+    let mut all = vec![
         (
             "before_fixed_rapier_prediction",
             with(&fixed, &["engine.prediction_distance=0.02"]),
@@ -81,7 +84,18 @@ fn settings(name: &str) -> Vec<(&'static str, Vec<&'static str>)> {
             "event_located_one_iteration",
             with(&located, &["engine.solver_iterations=1"]),
         ),
-    ]
+    ];
+    if name == "stage.toml" {
+        all.push((
+            "event_located_half_base_step",
+            vec![
+                "engine.dt=1e-5",
+                "engine.min_dt=2e-7",
+                "engine.solver_iterations=4",
+            ],
+        ));
+    }
+    all
 }
 
 /// Cost of one simulated second of each shipped scene under each of

@@ -1,6 +1,7 @@
 //! Event-located step control of the 3-D engine (`engine.min_dt`): base
-//! steps ten times longer than the fixed-step settings, every stick/slip
-//! switch located by rollback and a predicted switch instant, the drive's
+//! steps ten (tripod) and twenty (stage) times longer than the fixed-step
+//! settings, every stick/slip switch and reversal located by rollback and
+//! a predicted instant, the friction over a step, the drive's
 //! turning points stepped onto, the velocity's extremes read at the
 //! pieces' ends.
 
@@ -18,8 +19,8 @@ const TRIPOD_EVENTS: [&str; 3] = [
     "engine.poincare=false",
 ];
 const STAGE_EVENTS: [&str; 3] = [
-    "engine.dt=1e-5",
-    "engine.min_dt=2e-7",
+    "engine.dt=2e-5",
+    "engine.min_dt=1e-7",
     "engine.poincare=false",
 ];
 
@@ -83,7 +84,7 @@ fn tripod_at_a_hundred_steps_per_period_matches_the_rom() {
     // the velocity at the end of every piece a base step was cut into, so
     // its extremes (at switches) are read where they were located: each
     // within 1.5 min_dt, where the body accelerates at most μ_k g, so the
-    // bound is 2 × 1.5 μ_k g min_dt over the p2p (6e-4; measured 4e-5,
+    // bound is 2 × 1.5 μ_k g min_dt over the p2p (6e-4; measured 1.5e-4,
     // where the base grid alone under-read it by 0.54 %).
     let r = run("tripod.toml", &TRIPOD_EVENTS);
     let rom = r.summary.rom.as_ref().expect("ROM steady state");
@@ -112,9 +113,10 @@ fn tripod_at_a_hundred_steps_per_period_matches_the_rom() {
 fn located_switches_fall_where_the_rom_switches() {
     // A fixed step can put a switch anywhere in its step; located switches
     // must lie within a tenth of the base step of the exact (event-driven)
-    // ROM's, on the tripod (dt 1e-4 s: within 1e-5 s; measured 1.5e-7 s)
-    // and on the stage (dt 1e-5 s: within 1e-6 s; measured 4.9e-7 s, the
-    // stage's 3-D v̄ being 1.3 % off the ROM at any step).
+    // ROM's, on the tripod (dt 1e-4 s: within 1e-5 s; measured 4.5e-7 s)
+    // and on the stage (dt 2e-5 s: within 2e-6 s; measured 5.1e-7 s
+    // against the centred model B, whose v̄ the stage's travel moves by
+    // 1.3 %).
     for (name, sets, period) in [
         ("tripod.toml", TRIPOD_EVENTS, 0.01),
         ("stage.toml", STAGE_EVENTS, 0.002),
@@ -134,16 +136,15 @@ fn located_switches_fall_where_the_rom_switches() {
 }
 
 #[test]
-fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
+fn stage_at_its_base_step_reproduces_the_fine_fixed_step() {
     // Fixed steps of 1e-6 s (the stage's setting before event location);
-    // event-located steps of 1e-5 s must give its v̄ within the issue's
-    // 0.3 % (measured 0.10 %). The dual-mode p2p velocity is a
-    // cancellation residual (3 % of v̄) and the fixed step's own p2p is not
-    // converged: 8.57, 8.92 and 8.55 µm/s at 1e-6, 5e-7 and 2.5e-7 s
-    // (measured), as each brief stick at a crossing lands somewhere in its
-    // step. Event location's p2p must lie within 1 % of the fixed 1e-6 s
-    // value (measured +0.29 %); it is not converged in its floor either
-    // (next test, and docs/engine.md "Crossings of the stage's stacks").
+    // event-located steps of 2e-5 s must give its v̄ and its dual-mode p2p
+    // velocity within the 0.3 % (measured −0.023 % and −0.004 %).
+    // The p2p is a cancellation residual (3 % of v̄) set at the crossings;
+    // with the step's mean friction there (docs/engine.md, "Crossings") the
+    // fixed step's own p2p converged (8.549, 8.546 and 8.548 µm/s at 1e-6,
+    // 5e-7 and 2e-6 s, measured; before it was 8.57 and 8.92 at the first
+    // two, and this test held event location to 1 % of it).
     let fixed = run(
         "stage.toml",
         &["engine.dt=1e-6", "engine.min_dt=0", "engine.poincare=false"],
@@ -151,12 +152,12 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
     let located = run("stage.toml", &STAGE_EVENTS);
     let (f, l) = (&fixed.summary.core, &located.summary.core);
     assert_close("v̄", l.mean_velocity, f.mean_velocity, 3e-3);
-    assert_close("p2p", l.p2p_velocity, f.p2p_velocity, 1e-2);
-    // Stick fraction: the stage only re-sticks for instants at crossings
-    // (model B: never), each counted for its duration under event location
-    // and for a whole step at fixed steps. Held to the 0.3 % as a
-    // share of the cycle (a relative 0.3 % of a 0.15 % fraction would be
-    // 9 ns per cycle, below any step); measured 0.04 % against 0.15 %.
+    assert_close("p2p", l.p2p_velocity, f.p2p_velocity, 3e-3);
+    // Stick fraction: the stage's crossings slide through (model B: it
+    // never sticks); fixed steps still count a step of stick at some of
+    // them. Held to the 0.3 % as a share of the cycle (a relative
+    // 0.3 % of a 0.05 % fraction would be 3 ns per cycle, below any step);
+    // measured 0 against 0.05 %.
     assert!(
         (l.stick_fraction - f.stick_fraction).abs() <= 3e-3,
         "stick fraction {} located vs {} fixed",
@@ -169,24 +170,47 @@ fn stage_at_ten_times_the_step_reproduces_the_fine_fixed_step() {
 
 #[test]
 fn stage_p2p_converges_with_the_floor() {
-    // Quartering min_dt (2e-7 → 5e-8 s) moves each located extreme by at
-    // most 1.5 × 2e-7 s, at an acceleration of at most μ_k g / sin γ_c (both
-    // stacks' wedged kinetic friction): the p2p may move by twice that
-    // (1.5e-6 m/s, 17 % of it) at most; measured 1e-9 m/s (0.01 %). Held
-    // to 0.1 % of the p2p, as the fixed step's 4 % spread is not. This pair
-    // agrees by chance: other floors at the same base step give 8.642
-    // (1e-7 s) and 9.397 µm/s (3e-7 s) against 8.593 here — a crossing is
-    // handled as a stick that breaks away at once, after which the
-    // friction follows the sideways sliding for a step (docs/engine.md,
-    // "Crossings of the stage's stacks"; fix prototyped, not landed).
-    let mut fine = STAGE_EVENTS.to_vec();
-    fine[1] = "engine.min_dt=5e-8";
-    let (a, b) = (
-        run("stage.toml", &STAGE_EVENTS).summary.core,
-        run("stage.toml", &fine).summary.core,
-    );
-    assert_close("p2p", a.p2p_velocity, b.p2p_velocity, 1e-3);
-    assert_close("v̄", a.mean_velocity, b.mean_velocity, 1e-4);
+    // The dual-mode p2p velocity is set at the crossings: both stacks' tips
+    // pass the stage's velocity within ~0.1 µs, and between the two
+    // reversals all four contacts push the stage one way (≈ 2.5 m/s²). Were
+    // the friction held one way through the floor step that holds a
+    // crossing, the p2p would move by up to 2 × 2.5 m/s² × min_dt with where
+    // the crossing falls in it (1.2e-6 m/s, 15 % of it, at 5e-7 s); the
+    // hook takes the step's mean friction instead (the sliding's mean
+    // direction over the step, `ContactTracker::slip_friction`), which
+    // removes that first-order term. Across floors 5e-8 … 5e-7 s and base
+    // steps 1e-5 and 2e-5 s the p2p and v̄ must then agree to 0.5 %
+    // (measured spread 0.07 % and 0.04 %). Before, a crossing was a stick
+    // that broke away at once: at 1e-5 s the floors 2e-7, 3e-7 and 1e-7 s
+    // gave 8.59, 9.40 and 8.64 µm/s (9 %).
+    let settings = [
+        ["engine.dt=1e-5", "engine.min_dt=3e-7"],
+        ["engine.dt=1e-5", "engine.min_dt=2e-7"],
+        ["engine.dt=1e-5", "engine.min_dt=5e-8"],
+        ["engine.dt=2e-5", "engine.min_dt=1e-7"],
+        ["engine.dt=2e-5", "engine.min_dt=5e-7"],
+    ];
+    let results: Vec<_> = settings
+        .iter()
+        .map(|s| {
+            run("stage.toml", &[s[0], s[1], "engine.poincare=false"])
+                .summary
+                .core
+        })
+        .collect();
+    let spread = |f: &dyn Fn(&piezostep::record::CoreSummary) -> f64| {
+        let v: Vec<f64> = results.iter().map(f).collect();
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        (hi - lo) / lo
+    };
+    let p2p = spread(&|c| c.p2p_velocity);
+    let mean = spread(&|c| c.mean_velocity);
+    assert!(p2p <= 5e-3, "p2p spread {p2p:e} over floors and base steps");
+    assert!(mean <= 5e-3, "v̄ spread {mean:e} over floors and base steps");
 }
 
 #[test]
@@ -199,7 +223,7 @@ fn a_switch_that_vanishes_on_retaking_ends_its_location() {
     // the base step (the approach, the floor piece that switches, the rest
     // of the base step), so refined ≤ 3 × rejected. Before the fix, the
     // stage at dt 2e-5 s, min_dt 5e-8 s crept to every base step's end in
-    // floor steps: 11 663 refined for 769 rejected (15×); measured now 1.2×.
+    // floor steps: 11 663 refined for 769 rejected (15×); measured now 1.5×.
     let n = run(
         "stage.toml",
         &[
@@ -220,11 +244,11 @@ fn a_rolled_stage_follows_its_turning_friction_at_the_base_step() {
     // stick, and each contact's sliding direction turns through ~π at every
     // crossing. The hook holds a slipping contact's friction direction
     // through a step, so steps that turn it by more than TURN_MAX (0.3 rad)
-    // are retaken shorter. At the shipped 1e-5 s base step, v̄ must then be
-    // within the 0.3 % of fixed 1e-6 s steps (measured 0.08 %;
-    // without the turn control 0.53 %; TURN_MAX 0.2, 0.1, 0.05 rad give
-    // 0.15, 0.12, 0.10 %, and the fixed reference itself is 0.06 % from a
-    // 2e-6 s base step).
+    // are retaken shorter, and the friction is held against the sliding's
+    // mean direction over the step. At the shipped 2e-5 s base step, v̄
+    // must then be within the 0.3 % of fixed 1e-6 s steps
+    // (measured 0.0006 %; with the turn control alone 0.52 %; at 1e-5 s
+    // before the mean direction 0.08 %, and 0.53 % without either).
     let tilted = ["track.roll=0.0349", "track.tilt=0.0349", "engine.cycles=20"];
     let with = |extra: &[&'static str]| [&tilted[..], extra].concat();
     let located = run("stage.toml", &with(&STAGE_EVENTS));
@@ -239,14 +263,39 @@ fn a_rolled_stage_follows_its_turning_friction_at_the_base_step() {
 }
 
 #[test]
-fn stage_single_mode_is_closer_to_the_exact_rom_than_fine_fixed_steps() {
-    // In single mode (φ = 0) one stack's contact grazes: a fixed step of
-    // 1e-6 s catches it a step late (v̄ 0.82 % under the event-driven ROM,
-    // measured; +0.66 % at 5e-7 s). Located, at ten times the step, the
-    // switch falls within 1.5 min_dt of where it happens: v̄ within 0.3 %
-    // of the ROM (measured 0.11 %).
+fn stage_single_mode_matches_the_exact_rom_at_the_base_step() {
+    // In single mode (φ = 0) one stack's contact grazes. Located, at twenty
+    // times the fixed step, the switch falls within 1.5 min_dt of where it
+    // happens: v̄ within 0.3 % of the event-driven ROM (measured 0.044 %).
+    // (Fixed 1e-6 s steps caught it a step late, v̄ 0.82 % under the ROM,
+    // until the step's mean friction took the crossing inside the step:
+    // −0.003 % now.)
     let mut sets = STAGE_EVENTS.to_vec();
     sets.push("drive.phase=0");
+    let r = run("stage.toml", &sets);
+    let err = r.summary.relative_error["mean_velocity"];
+    assert!(err.abs() <= 3e-3, "v̄ off the ROM by {err:e}");
+}
+
+#[test]
+fn a_floor_step_after_a_long_one_keeps_its_loads() {
+    // Rapier warm-starts each contact with the previous step's impulse
+    // whatever that step's length; event location goes from a 2e-5 s step
+    // to a 1e-7 s floor in one go, so without rescaling the floor step
+    // started from up to 200 × the impulse its substeps need. In single
+    // mode at a steep contact angle (γ_c = 1.1 rad) that kicked the stage
+    // sideways at crossings (loads jumping threefold within a floor step)
+    // and put v̄ 2.4 % under model B at the run's geometry (the old
+    // handling of crossings: +0.65 %). With the first substep of a
+    // shrinking step warm-started at the ratio of the substep lengths, v̄
+    // must be within the 0.3 % of the ROM (measured 0.0002 %, as at
+    // a 1e-5 s base step).
+    let mut sets = STAGE_EVENTS.to_vec();
+    sets.extend([
+        "drive.phase=0",
+        "stage.contact_angle=1.1",
+        "engine.cycles=20",
+    ]);
     let r = run("stage.toml", &sets);
     let err = r.summary.relative_error["mean_velocity"];
     assert!(err.abs() <= 3e-3, "v̄ off the ROM by {err:e}");
@@ -298,7 +347,7 @@ fn stick_fraction_is_time_weighted_and_converges_with_the_floor() {
     // contact sticking for part of a base step counts for that part: the
     // two ends of the stick interval are each located to 1.5 min_dt, and
     // halving the floor twice moves the fraction by at most
-    // 2 × 1.5 × 1e-6 s / T = 3e-4 (measured 3e-6). A fixed step counts a
+    // 2 × 1.5 × 1e-6 s / T = 3e-4 (measured 7e-5). A fixed step counts a
     // whole step per state at its end: at 1e-5 s it reads 7.8 %, further
     // from the ROM than the time-weighted 6.3 %.
     let amp = "drive.amplitude=100e-6";

@@ -36,7 +36,7 @@ fn assert_maps_match_rom(r: &EngineReport, mu_k: f64) {
 }
 
 /// The targets on the tripod: X* within 0.5 % and γ within 0.02 of
-/// the ROM's (measured: +0.002 %, 1e-6); γ* and κ_est agree as well.
+/// the ROM's (measured: −0.001 %, −2e-6); γ* and κ_est agree as well.
 #[test]
 fn tripod_map_matches_the_rom_map() {
     let r = run("tripod.toml", &[]);
@@ -70,7 +70,7 @@ fn tripod_map_matches_the_rom_map() {
 
 /// The stage in single mode (φ = 0, the grazing contact at its tip's turning
 /// point): X* within 0.5 %, γ and γ* within 0.02 of model B's (measured
-/// −0.13 %, −3e-4).
+/// +0.017 %, +4e-5).
 #[test]
 fn stage_single_mode_map_matches_model_b() {
     let r = run("stage.toml", &["drive.phase=0"]);

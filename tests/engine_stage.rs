@@ -13,7 +13,7 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     // Tolerances from issue 12: v̄ within 1 % of model B at φ = 0 and 1/2,
     // and at φ = 1/2 the oscillation below 1 % of the φ = 0 value. Model B
     // is taken at the run's geometry (`rom_stage`, next tests). Measured at
-    // 20 cycles: −0.11 % (φ = 0), +0.14 % (φ = 1/2), oscillation ratio
+    // 20 cycles: +0.04 % (φ = 0), +0.10 % (φ = 1/2), oscillation ratio
     // 0.22 %.
     let single = run_3d(
         &plan_of(
@@ -41,7 +41,7 @@ fn stage_matches_model_b_in_single_and_dual_mode() {
     assert!(single.summary.relative_error["p2p_velocity"].abs() < 0.03);
     // Dual mode: what oscillation is left is the travel's load imbalance,
     // which model B at the run's geometry has too: within 3 % (measured
-    // −1.3 %). Centred (no travel) model B's is rounding, < 1e-9 of the
+    // −1.29 %). Centred (no travel) model B's is rounding, < 1e-9 of the
     // peak tip speed.
     assert!(dual.summary.relative_error["p2p_velocity"].abs() < 0.03);
     let centred = run_rom(&plan("stage.toml", &[]), |_| {}).unwrap();
@@ -59,10 +59,10 @@ fn model_b_at_the_stages_geometry_follows_its_travel_and_its_wear() {
     // contacts, the mean travel over the last cycle) has both, and must
     // reproduce the 3-D v̄ where fixed loads cannot:
     // - dual mode after 30 and 90 cycles (17 and 52 µm of travel): within
-    //   the issue's 1 % (measured +0.14 %, +0.45 %), where fixed loads are
-    //   −1.2 % and −3.8 % off and worsen with the travel;
+    //   the issue's 1 % (measured +0.08 %, +0.09 %), where fixed loads are
+    //   −1.3 % and −4.2 % off and worsen with the travel;
     // - actuator 1 or actuator 2 worn (+50 % friction, 30 cycles): within
-    //   3 % (measured +0.10 %, −1.8 %; the latter v̄ is a small difference,
+    //   3 % (measured +0.10 %, +0.54 %; the latter v̄ is a small difference,
     //   −0.08 mm/s against ~3 mm/s tip speeds), where fixed loads give
     //   +0.296 mm/s for both: the rear stack's wear speeds the stage, the
     //   front one's reverses it.
@@ -380,8 +380,8 @@ fn the_weight_follows_the_stage_over_its_stacks() {
     // net friction force alternating each half period, which the pitch
     // transfer (2 h/L ≈ 0.75 per unit of force at h = 4.5 mm, times μ_k)
     // feeds back on: the split may grow by up to ~μ_k · 2h/L more. Cycles
-    // 10 and 29 of the shipped dual-mode run (measured: 0.23 % over
-    // 11.3 µm, statics 0.19 %: ratio 1.20): within [0.9, 1.4]. This drift is
+    // 10 and 29 of the shipped dual-mode run (measured: 0.195 % over
+    // 11.3 µm, statics 0.188 %: ratio 1.04): within [0.9, 1.4]. This drift is
     // what takes the dual-mode v̄ away from model B as the stage travels
     // (docs/engine.md, "the stage's travel").
     let sc = scene("stage.toml", &["engine.poincare=false"]);

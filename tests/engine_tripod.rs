@@ -12,9 +12,11 @@ use piezostep::rom::GRAVITY;
 #[test]
 fn tripod_matches_model_a_at_three_amplitudes() {
     // Same drive, friction and mass as the ROM. Tolerances from the issue:
-    // v̄ within 1 %, peak-to-peak velocity within 3 %. Measured at dt = 1e-5:
-    // +0.1…0.3 % and ±0.2 %: what is left is the O(dt) placement of the slip
-    // reversals (one step of 1000 per period).
+    // v̄ within 1 %, peak-to-peak velocity within 3 %. Measured at the
+    // shipped event-located steps: v̄ +0.51, −0.001, +0.001 % and p2p
+    // −0.26, −0.015, −0.018 % at 150, 200 and 250 µm (the 150 µm drive
+    // sticks for 1.1 % of the cycle, which the exact ROM has at 0.3 %
+    // more v̄).
     for amp in ["150e-6", "200e-6", "250e-6"] {
         let set = format!("drive.amplitude={amp}");
         let sc = scene("tripod.toml", &[&set]);
@@ -224,13 +226,20 @@ fn kinetic_friction_is_mu_k_n_opposite_to_the_sliding() {
     let c = &run.frames;
     for w in 1000..c.len() - 2 {
         let (k, samples) = (c[w].step, &c[w].contacts);
-        // Skip the steps around a reversal or a stick: there the sliding
-        // crosses zero within the step and the friction acts for part of it.
-        let near = &c[w - 2..=w + 2];
-        let sign = |s: &[piezostep::engine::contacts::ContactSample]| s[0].sliding[1].signum();
-        if near
+        // Skip the steps within two of a reversal or a stick: there the
+        // sliding crosses zero within the step and the friction acts for
+        // part of it, and the loads are still settling after the friction
+        // flipped. A reversal between frames w − 3 and w − 2 is two steps
+        // back, so the signs are compared from w − 3 on, for every leg.
+        let signs = |s: &[piezostep::engine::contacts::ContactSample]| -> Vec<f64> {
+            s.iter().map(|x| x.sliding[1].signum()).collect()
+        };
+        if c[w - 2..=w + 2]
             .iter()
-            .any(|f| f.contacts.iter().any(|x| x.stick) || sign(&f.contacts) != sign(samples))
+            .any(|f| f.contacts.iter().any(|x| x.stick))
+            || c[w - 3..=w + 2]
+                .iter()
+                .any(|f| signs(&f.contacts) != signs(samples))
         {
             continue;
         }

@@ -9,8 +9,14 @@
 //! States (thresholds, SI): a sticking contact keeps μ_s in the solver; it
 //! **breaks away** when the solver lets it slide faster than `v_tol`, which
 //! happens only once the force needed exceeds `μ_s N`. A slipping contact
-//! uses μ_k; it **re-sticks** when its sliding speed drops below `v_tol` or
-//! its sliding direction reverses within a step. `v_tol = ½ μ_k g dt` is half
+//! uses μ_k, held against its sliding's mean direction over the step
+//! ([`ContactTracker::slip_friction`]); it **re-sticks** when its sliding
+//! speed drops below `v_tol` or its sliding direction reverses within a
+//! step and static friction can hold it there
+//! ([`ContactTracker::can_hold`]). A crossing that static friction cannot
+//! hold is a **reversal**: the contact slides straight on the other way (an
+//! event for the step control like a switch, see
+//! [`ContactTracker::reversed`]). `v_tol = ½ μ_k g dt` is half
 //! the sliding-speed change one step of kinetic friction produces, so a
 //! slipping contact cannot pass through zero without being caught, while a
 //! sticking contact's solver residual (≪ 1e-9 m/s) stays far below it. `dt`
@@ -18,6 +24,7 @@
 //! shrink near a switch, and so does the tolerance.
 
 use super::build::World;
+use rapier3d_f64::dynamics::RigidBodyHandle;
 use rapier3d_f64::geometry::{NarrowPhase, PairContacts};
 use rapier3d_f64::math::Vector;
 
@@ -50,6 +57,26 @@ pub struct ContactSample {
 pub struct ContactTracker {
     stick: Vec<bool>,
     last_sliding: Vec<Vector>,
+    /// Per contact: whether it slipped through the last step and came out
+    /// slipping the other way (a reversal without a stick).
+    reversed: Vec<bool>,
+    /// Per contact: the translational part of its sliding velocity after
+    /// the last step (the bodies' linear velocities and the tip's), m/s.
+    last_translational: Vec<Vector>,
+    /// Per contact: the largest change of its friction force at a
+    /// reversal, over the normal force: `(μ_s + μ_k) × wear scale`.
+    hold_span: Vec<f64>,
+    /// Per contact: how fast the bodies changed its sliding velocity over
+    /// the last step (its change less the tip's own), m/s².
+    body_rate: Vec<Vector>,
+    /// Per slipping contact: whether static friction could not hold it if
+    /// its sliding came to zero now ([`Self::can_hold`] at its current
+    /// direction and rate): it would slide straight through.
+    slides_through: Vec<bool>,
+    /// Per contact: the tip surface's velocity in the last step, m/s.
+    last_tip: Vec<Vector>,
+    /// Per contact: steps since it last stuck (0 while sticking).
+    slipping_steps: Vec<usize>,
     /// `v_tol` per second of step, m/s².
     v_tol_rate: f64,
     /// The step last measured, s.
@@ -59,10 +86,19 @@ pub struct ContactTracker {
 impl ContactTracker {
     /// `n` contacts, all sticking (at rest) to begin with; `v_tol_rate`
     /// times the step is the tolerance (`½ μ_k g`, m/s²), `dt` the first step.
-    pub fn new(n: usize, v_tol_rate: f64, dt: f64) -> Self {
+    /// `hold_span` holds each contact's `(μ_s + μ_k) × wear scale`
+    /// ([`ContactTracker::can_hold`]).
+    pub fn new(n: usize, v_tol_rate: f64, dt: f64, hold_span: Vec<f64>) -> Self {
         ContactTracker {
             stick: vec![true; n],
             last_sliding: vec![Vector::ZERO; n],
+            reversed: vec![false; n],
+            last_translational: vec![Vector::ZERO; n],
+            body_rate: vec![Vector::ZERO; n],
+            last_tip: vec![Vector::ZERO; n],
+            slides_through: vec![false; n],
+            slipping_steps: vec![0; n],
+            hold_span,
             v_tol_rate,
             step: dt,
         }
@@ -78,6 +114,11 @@ impl ContactTracker {
         for (i, s) in samples.iter().enumerate() {
             self.stick[i] = s.touching;
             self.last_sliding[i] = Vector::ZERO;
+            self.last_translational[i] = Vector::ZERO;
+            self.reversed[i] = false;
+            self.body_rate[i] = Vector::ZERO;
+            self.slides_through[i] = false;
+            self.slipping_steps[i] = 0;
         }
     }
 
@@ -97,10 +138,130 @@ impl ContactTracker {
         self.v_tol_rate * self.step
     }
 
+    /// Whether contact `i` slipped through the last step and reversed its
+    /// sliding direction without sticking: an event for the step control
+    /// like a change of state.
+    pub fn reversed(&self, i: usize) -> bool {
+        self.reversed[i]
+    }
+
+    /// The kinetic friction of slipping contact `i` (after the last step:
+    /// `sample`) through the next step of `h` s, its tip surface then
+    /// moving at `tip_next` (m/s, world frame): the direction the hook
+    /// holds the friction against, and the share of `μ_k N` it takes.
+    ///
+    /// Coulomb friction opposes the sliding at every instant, but the hook
+    /// holds one direction through a step; so this is the mean of the
+    /// sliding's unit vector over the step (in closed form), the sliding
+    /// taken linear from now to its prediction at the step's end (the tip's
+    /// known change plus the bodies' at their rate over the last step).
+    /// Where the direction holds still that is the direction now, share 1;
+    /// it differs in three places:
+    /// - a contact that **slides through zero** within the step
+    ///   ([`Self::can_hold`] false): it slides one way for part `f` of the
+    ///   step and the other way after, so the mean friction is `1 − 2f` of
+    ///   the kinetic one. Held one way through the whole step (the step
+    ///   control shortens it only to `min_dt`), its impulse would be off by
+    ///   up to `2 f μ_k N min_dt`: on the dual-mode stage both stacks cross
+    ///   within ~0.1 µs, and which of them a floor step took first moved
+    ///   the p2p velocity by up to 10 %.
+    /// - a contact **sliding away from a reversal**: its sliding along the
+    ///   motion is still tiny beside any sideways sliding (µm/s on the
+    ///   stage's grooves), and the direction now would turn the friction
+    ///   sideways for the whole step.
+    /// - a **turning** slide (the rolled stage's contacts slide in two
+    ///   dimensions): the direction now lags the turn by half a step.
+    ///
+    /// A contact predicted to cross zero that static friction can hold
+    /// keeps the direction now: it will stick at the crossing, which the
+    /// step control locates. So does a contact in its first step after a
+    /// break-away: the bodies' rate over the break-away step is the
+    /// solver's release, not a rate (used there, it moved the tripod's
+    /// stick fraction at 100 µm by 1e-3 between floors).
+    ///
+    /// `None` when there is no sliding either way.
+    pub fn slip_friction(
+        &self,
+        i: usize,
+        sample: &ContactSample,
+        tip_next: Vector,
+        h: f64,
+    ) -> Option<(Vector, f64)> {
+        let now = Vector::from(sample.sliding);
+        let n = Vector::from(sample.normal);
+        let change = tip_next - Vector::from(sample.tip_velocity) + self.body_rate[i] * h;
+        let next = now + change - n * n.dot(change);
+        let held = !self.slides_through[i] && now.dot(next) < 0.0;
+        if !held && self.slipping_steps[i] >= 2 {
+            let mean = mean_unit(now, next);
+            if let Some(dir) = mean.try_normalize() {
+                return Some((dir, mean.length().min(1.0)));
+            }
+        }
+        now.try_normalize().map(|d| (d, 1.0))
+    }
+
+    /// Whether any contact reversed in the last step ([`Self::reversed`]).
+    pub fn any_reversed(&self) -> bool {
+        self.reversed.iter().any(|&r| r)
+    }
+
+    /// Whether static friction could hold slipping contact `i` where its
+    /// sliding along `sliding` comes to zero, at the rate that sliding
+    /// changed over the last step of `step` s (`samples`: the contacts
+    /// after it). Asked of a contact that reversed in the step (along its
+    /// old sliding) and, for [`Self::slip_friction`], of every slipping
+    /// contact (along its sliding now). Holding it stops the
+    /// relative motion, which changed at the rate ṡ while kinetic friction
+    /// acted: the body it drives (mass `m`) must change its acceleration by
+    /// `|ṡ|`. Its share of that, by load, is `m |ṡ| N_i / ΣN` (ΣN over the
+    /// body's touching contacts, which stick together when they cross
+    /// together, as a tripod's legs under one signal), and its friction can
+    /// change by at most `(μ_s + μ_k) N_i` (from `μ_k N_i` one way to
+    /// `μ_s N_i` the other): it holds when `|ṡ| ≤ (μ_s + μ_k) ΣN / m`, the
+    /// 1-D models' `|ṡ| ≤ (μ_s + μ_k) g` on a level track. Beyond that it
+    /// slides straight through into the other direction (the stage's
+    /// stacks, whose tips turn at ~15 m/s² against the ~6 m/s² friction
+    /// could take); treated as a stick that breaks away at once, its
+    /// friction would depend on the step sequence near the crossing.
+    pub fn can_hold(
+        &self,
+        i: usize,
+        world: &World,
+        samples: &[ContactSample],
+        step: f64,
+        sliding: Vector,
+    ) -> bool {
+        let Some(dir) = sliding.try_normalize() else {
+            return true;
+        };
+        let Some(body) = driven_body(world, i, &samples[i]) else {
+            return true;
+        };
+        let rate = (translational_sliding(world, i, &samples[i]) - self.last_translational[i])
+            .dot(dir)
+            .abs()
+            / step;
+        let inverse_mass = world.bodies[body]
+            .mass_properties()
+            .effective_inv_mass
+            .dot(dir * dir);
+        let load: f64 = (0..samples.len())
+            .filter(|&j| samples[j].touching && driven_body(world, j, &samples[j]) == Some(body))
+            .map(|j| samples[j].normal_force)
+            .sum();
+        inverse_mass <= 0.0 || rate <= self.hold_span[i] * load * inverse_mass
+    }
+
     /// Impose contact `i`'s state (a group decision, see
     /// [`super::actuation`]).
     pub fn set_stick(&mut self, i: usize, stick: bool) {
         self.stick[i] = stick;
+        // A group that sticks at a crossing did not slide through it.
+        self.reversed[i] &= !stick;
+        if stick {
+            self.slipping_steps[i] = 0;
+        }
     }
 
     /// Contact `i`'s sliding velocity was changed to `sliding` from outside
@@ -108,40 +269,102 @@ impl ContactTracker {
     /// the new sliding speed, and its reversal test starts from it.
     pub fn kick(&mut self, i: usize, sliding: Vector) {
         self.stick[i] = sliding.length() <= self.v_tol();
+        // The kick moves the body as a whole: the translational part
+        // changes with the sliding.
+        self.last_translational[i] += sliding - self.last_sliding[i];
         self.last_sliding[i] = sliding;
+        self.reversed[i] = false;
+        self.body_rate[i] = Vector::ZERO;
+        self.slipping_steps[i] = 0;
     }
 
-    /// Measure every driven contact after a step and advance its state.
+    /// Measure every driven contact after a step of `params` (its impulses
+    /// read back as those of the last Rapier call, `readback`) and advance
+    /// its state.
     pub fn update(
         &mut self,
         world: &World,
         narrow: &NarrowPhase,
         tip_velocity: &[Vector],
         params: &rapier3d_f64::dynamics::IntegrationParameters,
+        readback: &rapier3d_f64::dynamics::IntegrationParameters,
     ) -> Vec<ContactSample> {
-        self.step = params.dt;
+        let step = params.dt;
+        self.step = step;
         let v_tol = self.v_tol();
-        (0..world.driven.len())
+        let mut samples: Vec<ContactSample> = (0..world.driven.len())
             .map(|i| {
-                let mut s = measure(world, narrow, i, tip_velocity[i], params);
+                let mut s = measure(world, narrow, i, tip_velocity[i], readback);
                 s.tip_velocity = tip_velocity[i].into();
-                let v = Vector::from(s.sliding);
-                let speed = v.length();
-                let reversed = v.dot(self.last_sliding[i]) < 0.0;
-                self.stick[i] = if self.stick[i] {
-                    speed <= v_tol
-                } else {
-                    speed <= v_tol || reversed
-                };
-                if !s.touching {
-                    self.stick[i] = false;
-                }
-                self.last_sliding[i] = v;
-                s.stick = self.stick[i];
                 s
             })
-            .collect()
+            .collect();
+        // Slipping contacts whose sliding direction reversed in the step
+        // and that did not come to rest within the tolerance.
+        let crossed: Vec<usize> = (0..samples.len())
+            .filter(|&i| {
+                let v = Vector::from(samples[i].sliding);
+                samples[i].touching
+                    && !self.stick[i]
+                    && v.dot(self.last_sliding[i]) < 0.0
+                    && v.length() > v_tol
+            })
+            .collect();
+        let held: Vec<bool> = crossed
+            .iter()
+            .map(|&i| self.can_hold(i, world, &samples, step, self.last_sliding[i]))
+            .collect();
+        for (i, s) in samples.iter_mut().enumerate() {
+            let v = Vector::from(s.sliding);
+            let crossing = crossed.iter().position(|&c| c == i);
+            self.stick[i] =
+                s.touching && (v.length() <= v_tol || crossing.is_some_and(|k| held[k]));
+            self.reversed[i] = crossing.is_some_and(|k| !held[k]);
+            self.slipping_steps[i] = if self.stick[i] {
+                0
+            } else {
+                self.slipping_steps[i] + 1
+            };
+            let tip = Vector::from(s.tip_velocity);
+            self.body_rate[i] = (v - self.last_sliding[i] - (tip - self.last_tip[i])) / step;
+            self.last_tip[i] = tip;
+            self.last_sliding[i] = v;
+            s.stick = self.stick[i];
+        }
+        for i in 0..samples.len() {
+            let v = Vector::from(samples[i].sliding);
+            self.slides_through[i] = samples[i].touching
+                && !self.stick[i]
+                && !self.can_hold(i, world, &samples, step, v);
+            self.last_translational[i] = translational_sliding(world, i, &samples[i]);
+        }
+        samples
     }
+}
+
+/// The dynamic body that contact `i` (`sample`) drives: the tip's own
+/// body (a tripod's) or the body it touches (the stage).
+fn driven_body(world: &World, i: usize, sample: &ContactSample) -> Option<RigidBodyHandle> {
+    let tip = world.driven[i].body;
+    if world.bodies[tip].is_dynamic() {
+        Some(tip)
+    } else {
+        sample.other_body.filter(|&b| world.bodies[b].is_dynamic())
+    }
+}
+
+/// The part of contact `i`'s sliding velocity (`sample`) that the bodies'
+/// linear velocities and the tip's make, without their rotation: what
+/// holding the contact by moving the body as a whole must stop, m/s.
+fn translational_sliding(world: &World, i: usize, sample: &ContactSample) -> Vector {
+    let bodies = &world.bodies;
+    let tip = bodies[world.driven[i].body].linvel() + Vector::from(sample.tip_velocity);
+    let other = sample
+        .other_body
+        .map_or(Vector::ZERO, |b| bodies[b].linvel());
+    let n = Vector::from(sample.normal);
+    let rel = tip - other;
+    rel - n * n.dot(rel)
 }
 
 fn measure(
@@ -212,4 +435,83 @@ fn measure(
     out.sliding = sliding.into();
     out.touching = true;
     out
+}
+
+/// The mean over `t ∈ [0, 1]` of the unit vector of `a + t (b − a)`: the
+/// mean direction of a sliding velocity that changes linearly from `a` to
+/// `b` (its length is below 1 where the direction turns; 0 where it
+/// reverses half-way).
+fn mean_unit(a: Vector, b: Vector) -> Vector {
+    let q = b - a;
+    let len = q.length();
+    // Below this the change is lost in the rounding of |b| − |a|: the
+    // direction holds still.
+    if len <= 1e-9 * a.length().max(b.length()) || len == 0.0 {
+        return a.try_normalize().unwrap_or(Vector::ZERO);
+    }
+    let e = q / len;
+    // Along e the unit vector's component integrates to (|b| − |a|)/|q|;
+    // across it, a⊥/|s(t)| integrates through asinh.
+    let along = (b.length() - a.length()) / len;
+    let across = a - e * a.dot(e);
+    let d = across.length();
+    let perpendicular = if d > 0.0 {
+        let x0 = a.dot(e);
+        across * (((x0 + len) / d).asinh() - (x0 / d).asinh()) / len
+    } else {
+        Vector::ZERO
+    };
+    e * along + perpendicular
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Midpoint-rule mean of the unit vector over 200 000 pieces.
+    fn quadrature(a: Vector, b: Vector) -> Vector {
+        let n = 200_000;
+        (0..n)
+            .map(|k| (a + (b - a) * ((k as f64 + 0.5) / n as f64)).normalize())
+            .fold(Vector::ZERO, |s, v| s + v)
+            / n as f64
+    }
+
+    #[test]
+    fn a_reversal_at_f_keeps_one_minus_two_f_of_the_friction() {
+        // Sliding +1 → −3 along x crosses zero at f = 1/4: a quarter of the
+        // step one way, three quarters the other: mean −(1 − 2f) = −0.5.
+        let m = mean_unit(Vector::new(1.0, 0.0, 0.0), Vector::new(-3.0, 0.0, 0.0));
+        assert!((m - Vector::new(-0.5, 0.0, 0.0)).length() < 1e-12, "{m:?}");
+        // Reversing half-way: no net friction.
+        let m = mean_unit(Vector::new(0.0, 2.0, 0.0), Vector::new(0.0, -2.0, 0.0));
+        assert!(m.length() < 1e-12, "{m:?}");
+    }
+
+    #[test]
+    fn the_closed_form_is_the_mean_of_the_unit_vector() {
+        // A turn through the sideways sliding, a near-miss of zero and a
+        // slide under way: the closed form against quadrature (error of
+        // the midpoint rule ~1e-10 away from zero, ~1e-5 near it).
+        for (a, b, tol) in [
+            (
+                Vector::new(1e-6, 2e-8, 0.0),
+                Vector::new(-3e-6, 5e-7, 0.0),
+                1e-5,
+            ),
+            (Vector::new(1.0, 0.0, 0.0), Vector::new(0.0, 1.0, 0.0), 1e-9),
+            (
+                Vector::new(3.0, 1.0, -2.0),
+                Vector::new(3.1, 1.2, -1.9),
+                1e-9,
+            ),
+        ] {
+            let (m, q) = (mean_unit(a, b), quadrature(a, b));
+            assert!((m - q).length() < tol, "{a:?} → {b:?}: {m:?} vs {q:?}");
+            assert!(m.length() <= 1.0 + 1e-12);
+        }
+        // No change: the direction itself.
+        let a = Vector::new(0.0, 3.0, 4.0);
+        assert!((mean_unit(a, a) - a / 5.0).length() < 1e-15);
+    }
 }

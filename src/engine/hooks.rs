@@ -8,7 +8,11 @@
 //! `tangent_velocity = +w` when the tip is collider 1 and `−w` when it is
 //! collider 2 (tangential part only). The friction coefficient of the
 //! manifold is set to μ_s while the contact sticks and μ_k while it slips
-//! ([`super::contacts`] keeps that state), times the tip's wear scale.
+//! ([`super::contacts`] keeps that state), times the tip's wear scale; a
+//! slipping contact's μ_k is also scaled by the share of it that the
+//! sliding's mean direction over the step keeps (below 1 where the
+//! sliding turns or reverses within the step:
+//! [`super::contacts::ContactTracker::slip_friction`]).
 //!
 //! Slipping contacts need one more step. Rapier solves a contact's two
 //! friction components together, `Δλ = −K_t⁻¹ Δv`, and then caps `|λ|` at
@@ -44,7 +48,9 @@ use std::sync::Mutex;
 pub struct TipContact {
     /// Surface velocity of the tip relative to its body, world frame, m/s.
     pub velocity: Vector,
-    /// Friction coefficient to use (μ_s or μ_k, times wear).
+    /// Friction coefficient to use, times wear: μ_s, or μ_k times the
+    /// share of it the step's mean sliding direction keeps
+    /// ([`super::contacts::ContactTracker::slip_friction`]).
     pub friction: f64,
     /// While slipping: direction in which the tip surface slides over the
     /// other body (world frame, unit); `None` while sticking.

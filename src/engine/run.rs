@@ -135,6 +135,13 @@ pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
     }
 }
 
+/// A step shorter than the last by more than this factor gets its warm
+/// start scaled ([`Simulation::step`]). Measured on the single-mode stage
+/// at γ_c = 1.1 rad (2e-5 s base step, 1e-7 s floor): v̄ off model B by
+/// −2.4 % without the scaling, within 1e-5 with it from any factor between
+/// 2 and 30; 10 splits only the steps that shrink onto the floor.
+const WARM_START_SHRINK: f64 = 10.0;
+
 /// Largest turn of a slipping contact's sliding direction in one step,
 /// rad. The hook holds each slipping contact's friction direction through
 /// a step, so a contact sliding in two dimensions (a rolled stage drifting
@@ -179,7 +186,8 @@ pub struct StepCounts {
     pub unlocated: usize,
 }
 
-/// A contact changing between stick and slip while driven.
+/// A contact changing between stick and slip, or reversing its sliding
+/// without sticking, while driven.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Switch {
     /// End of the step in which it switched, s (with event location that
@@ -189,6 +197,10 @@ pub struct Switch {
     pub contact: usize,
     /// The new state: true = sticks.
     pub stick: bool,
+    /// Whether it was a reversal: the contact slid straight through into
+    /// the other direction (`stick` false; the ROM's `Slip(±1)` changing
+    /// sign), see [`super::contacts::ContactTracker::reversed`].
+    pub reversal: bool,
 }
 
 /// Run the engine: settle, then drive for `setup.duration`.
@@ -316,10 +328,18 @@ impl<'a> Stepper<'a> {
             setup.world.solver.prediction_distance,
         );
         let n = world.driven.len();
+        let hold_span = world
+            .driven
+            .iter()
+            .map(|d| {
+                (setup.world.mu_s + setup.world.mu_k) * setup.actuators[d.actuator].friction_scale
+            })
+            .collect();
         let tracker = ContactTracker::new(
             n,
             0.5 * setup.world.mu_k * gravity.length(),
             setup.world.solver.dt,
+            hold_span,
         );
         Ok(Stepper {
             setup,
@@ -369,8 +389,15 @@ impl<'a> Stepper<'a> {
         let at_rest = vec![0.0; setup.actuators.len()];
         for k in 0..settle_steps {
             let w = &self.world;
-            let mut tips =
-                tip_contacts(setup, w, &self.tracker, &self.last, &at_rest, &self.drives);
+            let mut tips = tip_contacts(
+                setup,
+                w,
+                &self.tracker,
+                &self.last,
+                &at_rest,
+                &self.drives,
+                setup.world.solver.dt,
+            );
             if k < settle_steps / 2 || level {
                 // Frictionless while the contacts load: otherwise the small
                 // slides of touch-down are locked in by static friction as a
@@ -440,7 +467,8 @@ impl<'a> Stepper<'a> {
             let guarded = locating || self.switch_possible(step) || self.turn_possible(step);
             let snapshot = (above_floor && guarded).then(|| self.snapshot());
             self.step(end, step);
-            let switched = self.tracker.states() != before.as_slice();
+            let switched =
+                self.tracker.states() != before.as_slice() || self.tracker.any_reversed();
             match (switched, snapshot) {
                 (true, Some(s)) => {
                     let at = t + self.switch_estimate(&samples, &before) * step;
@@ -536,7 +564,7 @@ impl<'a> Stepper<'a> {
         };
         let inside = |x: f64| if (0.0..1.0).contains(&x) { x } else { 0.5 };
         (0..states.len())
-            .filter(|&i| states[i] != before[i])
+            .filter(|&i| states[i] != before[i] || self.tracker.reversed(i))
             .map(|i| inside(fraction(i)))
             .fold(1.0, f64::min)
     }
@@ -731,6 +759,7 @@ impl<'a> Stepper<'a> {
             &self.last,
             &speeds,
             &self.drives,
+            h,
         );
         let mut samples = self.solve(&tips, self.gravity);
         self.drives
@@ -742,23 +771,26 @@ impl<'a> Stepper<'a> {
     /// `gravity`; the contacts measured after it (tracker advanced).
     fn solve(&mut self, tips: &[TipContact], gravity: Vector) -> Vec<ContactSample> {
         self.hooks.set(tips);
-        self.sim
+        let readback = self
+            .sim
             .step(&mut self.world, &self.params, gravity, &self.hooks);
         let w: Vec<Vector> = tips.iter().map(|t| t.velocity).collect();
         self.tracker
-            .update(&self.world, &self.sim.narrow, &w, &self.params)
+            .update(&self.world, &self.sim.narrow, &w, &self.params, &readback)
     }
 
     /// Record the contacts whose state differs from `before` after the
-    /// step ending at `t`.
+    /// step ending at `t`, and those that reversed in it.
     fn log_switches(&mut self, before: &[bool], t: f64) {
         let now = self.tracker.states();
         for (contact, (&was, &is)) in before.iter().zip(now).enumerate() {
-            if was != is {
+            let reversal = self.tracker.reversed(contact);
+            if was != is || reversal {
                 self.switches.push(Switch {
                     t,
                     contact,
                     stick: is,
+                    reversal,
                 });
             }
         }
@@ -827,6 +859,7 @@ fn tip_contacts(
     last: &[ContactSample],
     speeds: &[f64],
     drives: &TipDrives,
+    h: f64,
 ) -> Vec<TipContact> {
     world
         .driven
@@ -836,12 +869,15 @@ fn tip_contacts(
             let a = &setup.actuators[d.actuator];
             let speed = speeds[d.actuator];
             let axis = world.bodies[d.body].rotation() * Vector::new(d.axis.x, d.axis.y, d.axis.z);
-            let sliding = Vector::from(last[i].sliding);
             let (margin, breakaway) = drives.contact_terms(i);
-            let direction = breakaway.or((sliding.length() > 0.0).then(|| sliding.normalize()));
+            let kinetic = match breakaway {
+                Some(dir) => Some((dir, 1.0)),
+                None => tracker.slip_friction(i, &last[i], axis * speed, h),
+            };
+            let direction = kinetic.map(|(dir, _)| dir);
             let slipping = !tracker.sticks(i) && direction.is_some();
             let mu = if slipping {
-                setup.world.mu_k
+                setup.world.mu_k * kinetic.map_or(1.0, |(_, share)| share)
             } else {
                 setup.world.mu_s * margin
             };
@@ -883,6 +919,9 @@ fn record(world: &World, t: f64) -> StepRecord {
 /// pipeline holds only scratch buffers, so a clone starts it empty).
 #[derive(Default)]
 struct Simulation {
+    /// The length of the last step, s (0 before the first): what the
+    /// contacts' warm-start impulses were accumulated over.
+    last_dt: f64,
     pipeline: PhysicsPipeline,
     islands: IslandManager,
     broad: BroadPhaseBvh,
@@ -895,6 +934,7 @@ struct Simulation {
 impl Clone for Simulation {
     fn clone(&self) -> Self {
         Simulation {
+            last_dt: self.last_dt,
             pipeline: PhysicsPipeline::default(),
             islands: self.islands.clone(),
             broad: self.broad.clone(),
@@ -907,7 +947,54 @@ impl Clone for Simulation {
 }
 
 impl Simulation {
+    /// One step of `params.dt` s; returns the parameters of the last
+    /// Rapier call, which the contact impulses read back belong to.
+    ///
+    /// Rapier warm-starts each contact with the impulse of the previous
+    /// step's last substep whatever that step's length; after a much
+    /// longer step (event location shortens a 2e-5 s step to a 1e-7 s
+    /// floor in one go) that start is the old impulse, up to 200 times
+    /// what the short step's substep needs, and with several coupled
+    /// contacts one iteration per substep does not take the excess back:
+    /// the stage's loads jumped threefold in such a step and the sliding
+    /// was kicked sideways. Rapier's only handle, `warmstart_coefficient`,
+    /// scales every substep's warm start, so a step that shrinks by more
+    /// than [`WARM_START_SHRINK`] takes its first substep as a call of its
+    /// own, scaled by the ratio of the substep lengths, and the rest at 1.
     fn step(
+        &mut self,
+        world: &mut World,
+        params: &IntegrationParameters,
+        gravity: Vector,
+        hooks: &TipHooks,
+    ) -> IntegrationParameters {
+        let substeps = params.num_solver_iterations;
+        let ratio = params.dt / self.last_dt;
+        self.last_dt = params.dt;
+        // (The first step has no last one: the ratio is infinite.)
+        let shrinks = ratio < 1.0 / WARM_START_SHRINK;
+        if substeps < 2 || !shrinks {
+            self.call(world, params, gravity, hooks);
+            return *params;
+        }
+        let substep = params.dt / substeps as f64;
+        let first = IntegrationParameters {
+            dt: substep,
+            num_solver_iterations: 1,
+            warmstart_coefficient: params.warmstart_coefficient * ratio,
+            ..*params
+        };
+        self.call(world, &first, gravity, hooks);
+        let rest = IntegrationParameters {
+            dt: params.dt - substep,
+            num_solver_iterations: substeps - 1,
+            ..*params
+        };
+        self.call(world, &rest, gravity, hooks);
+        rest
+    }
+
+    fn call(
         &mut self,
         world: &mut World,
         params: &IntegrationParameters,
