@@ -179,10 +179,10 @@ fn stage_p2p_converges_with_the_floor() {
     // hook takes the step's mean friction instead (the sliding's mean
     // direction over the step, `ContactTracker::slip_friction`), which
     // removes that first-order term. Across floors 5e-8 … 5e-7 s and base
-    // steps 1e-5 and 2e-5 s the p2p and v̄ must then agree to 0.5 %
-    // (measured spread 0.07 % and 0.04 %). Before, a crossing was a stick
-    // that broke away at once: at 1e-5 s the floors 2e-7, 3e-7 and 1e-7 s
-    // gave 8.59, 9.40 and 8.64 µm/s (9 %).
+    // steps 1e-5 and 2e-5 s the p2p must then agree to the 0.3 %
+    // and v̄ to 0.1 % (measured spread 0.07 % and 0.036 %). Before, a
+    // crossing was a stick that broke away at once: at 1e-5 s the floors
+    // 2e-7, 3e-7 and 1e-7 s gave 8.59, 9.40 and 8.64 µm/s (9 %).
     let settings = [
         ["engine.dt=1e-5", "engine.min_dt=3e-7"],
         ["engine.dt=1e-5", "engine.min_dt=2e-7"],
@@ -209,8 +209,8 @@ fn stage_p2p_converges_with_the_floor() {
     };
     let p2p = spread(&|c| c.p2p_velocity);
     let mean = spread(&|c| c.mean_velocity);
-    assert!(p2p <= 5e-3, "p2p spread {p2p:e} over floors and base steps");
-    assert!(mean <= 5e-3, "v̄ spread {mean:e} over floors and base steps");
+    assert!(p2p <= 3e-3, "p2p spread {p2p:e} over floors and base steps");
+    assert!(mean <= 1e-3, "v̄ spread {mean:e} over floors and base steps");
 }
 
 #[test]
