@@ -208,11 +208,12 @@ impl ContactTracker {
 
     /// Whether static friction could hold slipping contact `i` where its
     /// sliding along `sliding` comes to zero, at the rate that sliding
-    /// changed over the last step of `step` s (`samples`: the contacts
-    /// after it). Asked of a contact that reversed in the step (along its
-    /// old sliding) and, for [`Self::slip_friction`], of every slipping
-    /// contact (along its sliding now). Holding it stops the
-    /// relative motion, which changed at the rate ṡ while kinetic friction
+    /// changed over the last step of `step` s (`sample`: the contact after
+    /// it; `load`: ΣN over the touching contacts of the body it drives).
+    /// Asked of a contact that reversed in the step (along its old sliding)
+    /// and, for [`Self::slip_friction`], of every slipping contact (along
+    /// its sliding now). Holding it stops the relative motion, which
+    /// changed at the rate ṡ while kinetic friction
     /// acted: the body it drives (mass `m`) must change its acceleration by
     /// `|ṡ|`. Its share of that, by load, is `m |ṡ| N_i / ΣN` (ΣN over the
     /// body's touching contacts, which stick together when they cross
@@ -228,17 +229,18 @@ impl ContactTracker {
         &self,
         i: usize,
         world: &World,
-        samples: &[ContactSample],
+        sample: &ContactSample,
+        load: f64,
         step: f64,
         sliding: Vector,
     ) -> bool {
         let Some(dir) = sliding.try_normalize() else {
             return true;
         };
-        let Some(body) = driven_body(world, i, &samples[i]) else {
+        let Some(body) = driven_body(world, i, sample) else {
             return true;
         };
-        let rate = (translational_sliding(world, i, &samples[i]) - self.last_translational[i])
+        let rate = (translational_sliding(world, i, sample) - self.last_translational[i])
             .dot(dir)
             .abs()
             / step;
@@ -246,10 +248,6 @@ impl ContactTracker {
             .mass_properties()
             .effective_inv_mass
             .dot(dir * dir);
-        let load: f64 = (0..samples.len())
-            .filter(|&j| samples[j].touching && driven_body(world, j, &samples[j]) == Some(body))
-            .map(|j| samples[j].normal_force)
-            .sum();
         inverse_mass <= 0.0 || rate <= self.hold_span[i] * load * inverse_mass
     }
 
@@ -310,9 +308,13 @@ impl ContactTracker {
                     && v.length() > v_tol
             })
             .collect();
+        let loads = driven_loads(world, &samples);
         let held: Vec<bool> = crossed
             .iter()
-            .map(|&i| self.can_hold(i, world, &samples, step, self.last_sliding[i]))
+            .map(|&i| {
+                let old = self.last_sliding[i];
+                self.can_hold(i, world, &samples[i], loads[i], step, old)
+            })
             .collect();
         for (i, s) in samples.iter_mut().enumerate() {
             let v = Vector::from(s.sliding);
@@ -331,12 +333,13 @@ impl ContactTracker {
             self.last_sliding[i] = v;
             s.stick = self.stick[i];
         }
-        for i in 0..samples.len() {
-            let v = Vector::from(samples[i].sliding);
-            self.slides_through[i] = samples[i].touching
-                && !self.stick[i]
-                && !self.can_hold(i, world, &samples, step, v);
-            self.last_translational[i] = translational_sliding(world, i, &samples[i]);
+        // `can_hold` reads the translational sliding before this step, so
+        // it is advanced only after.
+        for (i, s) in samples.iter().enumerate() {
+            let v = Vector::from(s.sliding);
+            self.slides_through[i] =
+                s.touching && !self.stick[i] && !self.can_hold(i, world, s, loads[i], step, v);
+            self.last_translational[i] = translational_sliding(world, i, s);
         }
         samples
     }
@@ -351,6 +354,25 @@ fn driven_body(world: &World, i: usize, sample: &ContactSample) -> Option<RigidB
     } else {
         sample.other_body.filter(|&b| world.bodies[b].is_dynamic())
     }
+}
+
+/// Per contact: the summed normal force of the touching contacts that
+/// drive the same body as it (its own included), N; 0 if it drives none.
+fn driven_loads(world: &World, samples: &[ContactSample]) -> Vec<f64> {
+    let bodies: Vec<_> = (0..samples.len())
+        .map(|j| driven_body(world, j, &samples[j]).filter(|_| samples[j].touching))
+        .collect();
+    (0..samples.len())
+        .map(|i| {
+            let Some(body) = driven_body(world, i, &samples[i]) else {
+                return 0.0;
+            };
+            (0..samples.len())
+                .filter(|&j| bodies[j] == Some(body))
+                .map(|j| samples[j].normal_force)
+                .sum()
+        })
+        .collect()
 }
 
 /// The part of contact `i`'s sliding velocity (`sample`) that the bodies'
@@ -446,7 +468,7 @@ fn mean_unit(a: Vector, b: Vector) -> Vector {
     let len = q.length();
     // Below this the change is lost in the rounding of |b| − |a|: the
     // direction holds still.
-    if len <= 1e-9 * a.length().max(b.length()) || len == 0.0 {
+    if len <= 1e-9 * a.length().max(b.length()) {
         return a.try_normalize().unwrap_or(Vector::ZERO);
     }
     let e = q / len;
