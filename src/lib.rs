@@ -20,7 +20,8 @@
 //! - [`engine`]: the Rapier world, contact hooks, stick/slip, step loop;
 //! - [`job`]: the reduced-order and 3-D jobs and their comparison;
 //! - [`record`]: CSV and JSON output, Rerun recordings;
-//! - [`study`]: parameter sweeps (parallel, resumable, sharded) and merging.
+//! - [`study`]: parameter sweeps (parallel, resumable, sharded) and merging;
+//! - [`text`]: numbers and names as messages show and check them.
 
 pub mod analysis;
 pub mod cli;
@@ -36,4 +37,5 @@ pub mod record;
 pub mod rom;
 pub mod scene;
 pub mod study;
+pub mod text;
 pub mod waveform;

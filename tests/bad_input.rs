@@ -374,3 +374,415 @@ proptest! {
         judge(&o, "mutant.urdf", &names, &out)?;
     }
 }
+
+// The newer surface (issue 33): experiment files and their data, the
+// specs of --fit, --vary, --jacobian-step, --scan-points, --refine and
+// --shard, and shard manifests and rows. Same rules: no panic, exit 0
+// with finite outputs or exit 2 naming the file (or flag) and the key.
+
+/// A cheap experiment: the kinematic tripod filmed (video chain), two
+/// amplitudes, in `dir`; returns its TOML table.
+fn cheap_experiment(dir: &Path) -> toml::Table {
+    let scene = dir.join("filmed.toml");
+    std::fs::write(
+        &scene,
+        format!(
+            "extends = {:?}\n[instrument.video]\nframe_rate = 60.0\nresolution = 1e-3\nmax_time = 2.0\n",
+            repo().join("scenes/tripod.toml").display().to_string()
+        ),
+    )
+    .unwrap();
+    let text = format!(
+        r#"name = "cheap"
+scene = {:?}
+engine = "rom"
+instrument = "video"
+[[point]]
+label = "100 µm"
+set = {{ "drive.amplitude" = 100e-6 }}
+measured = [{{ quantity = "mean_velocity", value = 0.01, sigma = 0.001, runs = 7 }}]
+[[point]]
+label = "150 µm"
+set = {{ "drive.amplitude" = 150e-6 }}
+measured = [{{ quantity = "mean_velocity", value = 0.02, sigma = 0.001 }}]
+"#,
+        scene.display().to_string()
+    );
+    text.parse().unwrap()
+}
+
+/// One step of a path into a TOML value: a key (which may itself hold
+/// dots, as the quoted keys of a point's `set` do) or an array index.
+#[derive(Clone, Debug)]
+enum Step {
+    Key(String),
+    At(usize),
+}
+
+/// The path of every leaf of a TOML value (arrays of tables entered).
+fn leaves(v: &Value, at: &[Step], out: &mut Vec<Vec<Step>>) {
+    match v {
+        Value::Table(t) => {
+            for (k, x) in t {
+                leaves(x, &[at, &[Step::Key(k.clone())]].concat(), out);
+            }
+        }
+        Value::Array(a) if a.iter().all(Value::is_table) && !a.is_empty() => {
+            for (i, x) in a.iter().enumerate() {
+                leaves(x, &[at, &[Step::At(i)]].concat(), out);
+            }
+        }
+        _ => out.push(at.to_vec()),
+    }
+}
+
+/// The table holding the leaf at `path`, and the leaf's key.
+fn slot<'a>(root: &'a mut Value, path: &[Step]) -> (&'a mut toml::Table, String) {
+    let (last, rest) = path.split_last().unwrap();
+    let mut node = root;
+    for step in rest {
+        node = match step {
+            Step::Key(k) => node.get_mut(k.as_str()).unwrap(),
+            Step::At(i) => node.get_mut(*i).unwrap(),
+        };
+    }
+    let Step::Key(last) = last else {
+        unreachable!("leaves end in a key")
+    };
+    (node.as_table_mut().unwrap(), last.clone())
+}
+
+/// The path as an experiment message spells it (`point[0].measured[1].value`).
+fn dotted(path: &[Step]) -> String {
+    let mut s = String::new();
+    for step in path {
+        match step {
+            Step::Key(k) if s.is_empty() => s += k,
+            Step::Key(k) => s += &format!(".{k}"),
+            Step::At(i) => s += &format!("[{i}]"),
+        }
+    }
+    s
+}
+
+/// `calibrate` of one start and one iteration: a few model runs a case.
+fn calibrate_on(exp: &Path, extra: &[&str], out: &Path) -> Output {
+    let mut args = vec![
+        "calibrate",
+        exp.to_str().unwrap(),
+        "--starts",
+        "1",
+        "--iterations",
+        "1",
+        "--no-3d",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if !extra.iter().any(|a| *a == "--fit") {
+        args.extend(["--fit", "friction.mu_k=0.3:0.5"]);
+    }
+    args.extend(extra);
+    piezostep(&args)
+}
+
+/// Names an experiment refusal may give for `key`: the key, its parts,
+/// and serde's `point[i]` spelling.
+fn experiment_names(key: &str) -> Vec<String> {
+    let mut names = names_of(key);
+    names.extend(
+        key.split('.')
+            .map(|p| p.split('[').next().unwrap().to_string()),
+    );
+    names
+}
+
+proptest! {
+    #![proptest_config(config(16))]
+
+    #[test]
+    fn a_mutated_experiment_is_run_or_rejected_by_name(
+        pick in any::<prop::sample::Index>(),
+        value in any_value(),
+        how in 0u8..4,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut exp = Value::Table(cheap_experiment(dir.path()));
+        let mut all = Vec::new();
+        leaves(&exp, &[], &mut all);
+        let path = pick.get(&all).clone();
+        let key = dotted(&path);
+        match how {
+            0 | 1 => {
+                let (t, last) = slot(&mut exp, &path);
+                t.insert(last, value);
+            }
+            2 => {
+                let (t, last) = slot(&mut exp, &path);
+                t.remove(&last);
+            }
+            _ => {
+                // A repeated point block.
+                let points = exp["point"].as_array_mut().unwrap();
+                let first = points[0].clone();
+                points.push(first);
+            }
+        }
+        let file = dir.path().join("mutant.toml");
+        std::fs::write(&file, toml::to_string(&exp).unwrap()).unwrap();
+        let out = dir.path().join("out");
+        let o = calibrate_on(&file, &[], &out);
+        let mut names = experiment_names(&key);
+        names.extend(["point", "repeats", "scene", "filmed.toml"].map(String::from));
+        judge(&o, "mutant", &names, &out)?;
+    }
+
+    #[test]
+    fn a_mutated_series_file_is_run_or_rejected_by_name(
+        picks in prop::collection::vec((any::<prop::sample::Index>(), any::<prop::sample::Index>()), 1..4),
+        cell in prop_oneof![
+            Just("NaN".to_string()), Just("inf".to_string()), Just("".to_string()), Just("1e308".to_string()),
+            Just("-1e308".to_string()), Just("abc".to_string()), Just("0".to_string()), Just("5e-324".to_string()),
+            any::<f64>().prop_map(|x| x.to_string()),
+        ],
+        drop_rows in any::<bool>(),
+    ) {
+        // The ramp experiment's position series (a release, filmed), one
+        // cell or more replaced, or rows dropped.
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("data")).unwrap();
+        let csv = std::fs::read_to_string(repo().join("experiments/data/ramp_video.csv")).unwrap();
+        let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+        let data: Vec<usize> = (0..lines.len()).filter(|&i| !lines[i].starts_with('#')).skip(1).collect();
+        for (r, c) in picks {
+            let row = *r.get(&data);
+            let mut cells: Vec<String> = lines[row].split(',').map(String::from).collect();
+            let k = c.index(cells.len());
+            cells[k] = cell.clone();
+            lines[row] = cells.join(",");
+        }
+        if drop_rows {
+            lines.truncate(data[0] + 1);
+        }
+        std::fs::write(dir.path().join("data/ramp_video.csv"), lines.join("\n") + "\n").unwrap();
+        let mut exp: toml::Table = std::fs::read_to_string(repo().join("experiments/ramp.toml")).unwrap().parse().unwrap();
+        exp["scene"] = Value::String(repo().join("scenes/lab/ramp_rig.toml").display().to_string());
+        exp.remove("calibrated");
+        let file = dir.path().join("ramp.toml");
+        std::fs::write(&file, toml::to_string(&exp).unwrap()).unwrap();
+        let out = dir.path().join("out");
+        let o = calibrate_on(&file, &[], &out);
+        let names = ["ramp_video.csv", "series", "row"].map(String::from);
+        judge(&o, "ramp", &names, &out)?;
+    }
+}
+
+/// Spec text a hostile user might give: numbers of every kind, words,
+/// separators in the wrong places.
+fn spec_number() -> impl Strategy<Value = String> {
+    prop_oneof![
+        Just("0".to_string()),
+        Just("-1".to_string()),
+        Just("1e-20".to_string()),
+        Just("NaN".to_string()),
+        Just("inf".to_string()),
+        Just("1e308".to_string()),
+        Just("18446744073709551615".to_string()),
+        Just("4294967296".to_string()),
+        Just("".to_string()),
+        Just("x".to_string()),
+        Just("0.35".to_string()),
+        Just("0.5".to_string()),
+        any::<f64>().prop_map(|x| x.to_string()),
+        any::<u64>().prop_map(|x| x.to_string()),
+    ]
+}
+
+fn spec_key() -> impl Strategy<Value = String> {
+    prop_oneof![
+        Just("friction.mu_k".to_string()),
+        Just("drive.amplitude".to_string()),
+        Just("simulation.max_cycles".to_string()),
+        Just("imperfections.omega_scale[0]".to_string()),
+        Just("imperfections.omega_scale[9]".to_string()),
+        Just("no.such.key".to_string()),
+        Just("".to_string()),
+        "[a-z_.\\[\\]0-9]{0,24}",
+    ]
+}
+
+proptest! {
+    #![proptest_config(config(16))]
+
+    #[test]
+    fn fit_and_jacobian_specs_are_run_or_rejected_by_name(
+        key in spec_key(),
+        lo in spec_number(),
+        hi in spec_number(),
+        step in spec_number(),
+        shape in 0u8..3,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let exp = Value::Table(cheap_experiment(dir.path()));
+        let file = dir.path().join("cheap.toml");
+        std::fs::write(&file, toml::to_string(&exp).unwrap()).unwrap();
+        let fit = match shape {
+            0 => format!("{key}={lo}:{hi}"),
+            1 => format!("{key}={lo}"),
+            _ => format!("{key}:{lo}={hi}"),
+        };
+        let out = dir.path().join("out");
+        let step_arg = format!("--jacobian-step={step}");
+        let o = calibrate_on(&file, &["--fit", &fit, &step_arg], &out);
+        let names = [key.clone(), "--fit".into(), "--jacobian-step".into(), "cheap.toml".into(), "filmed.toml".into()];
+        judge(&o, "", &names, &out)?;
+    }
+
+    #[test]
+    fn vary_and_shard_specs_are_run_or_rejected_by_name(
+        key in spec_key(),
+        a in spec_number(),
+        b in spec_number(),
+        count in prop_oneof![
+            Just("1".to_string()), Just("2".to_string()), Just("0".to_string()), Just("100001".to_string()),
+            Just("10000000000".to_string()), Just("18446744073709551615".to_string()), Just("-1".to_string()), Just("x".to_string()),
+        ],
+        shape in 0u8..4,
+        shard in prop_oneof![
+            Just("1/1".to_string()), Just("2/2".to_string()), Just("0/2".to_string()), Just("3/2".to_string()),
+            Just("1/0".to_string()), Just("18446744073709551615/18446744073709551615".to_string()), Just("x".to_string()),
+        ],
+    ) {
+        let vary = match shape {
+            0 => format!("{key}={a}:{b}:{count}"),
+            1 => format!("{key}={a},{b}"),
+            2 => format!("{key}=±{a}%:{count}"),
+            _ => format!("{key}={a}"),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let scene = repo().join("scenes/tripod.toml");
+        let vary_arg = format!("--vary={vary}");
+        let shard_arg = format!("--shard={shard}");
+        let o = piezostep(&[
+            "sweep", scene.to_str().unwrap(), &vary_arg, &shard_arg, "--engine", "rom", "--quiet", "--out", out.to_str().unwrap(),
+        ]);
+        let names = [key.clone(), "--vary".into(), "--shard".into(), "tripod.toml".into()];
+        judge(&o, "", &names, &out)?;
+    }
+
+    #[test]
+    fn scan_specs_of_explain_are_run_or_rejected_by_name(
+        points in prop_oneof![Just("2".to_string()), Just("3".to_string()), spec_number()],
+        refine in prop_oneof![Just("0".to_string()), Just("1".to_string()), spec_number()],
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let exp = dir.path().join("exp.toml");
+        let scene = dir.path().join("scene.toml");
+        std::fs::write(&scene, format!(
+            "extends = {:?}\n[instrument]\nseed = 1\nrecord_periods = 4\nwarmup_periods = 1\n[instrument.sensor]\ngain = 2.012e5\nrange = [-50e-6, 50e-6]\nnoise = 0.0\namplifier = 1.0\n[instrument.adc]\nbits = 16\nrange = [-10.0, 10.0]\nrate = 50e3\n",
+            repo().join("scenes/stage.toml").display().to_string()
+        )).unwrap();
+        std::fs::write(&exp, "name = \"scan\"\nscene = \"scene.toml\"\ninstrument = \"adc\"\n[[point]]\nlabel = \"dual\"\nset = { \"drive.phase\" = 0.5 }\nmeasured = [{ quantity = \"p2p_velocity\", value = 5e-4, sigma = 1e-4 }]\n[explain]\npoint = \"dual\"\n[[explain.candidate]]\nname = \"tilt\"\nfamily = \"tilt\"\nkeys = [\"track.tilt\"]\nnominal = 0.0\nrange = [0.0, 2.0]\nplausible = 0.01\nplausible_note = \"assumed\"\nmeasure = \"a level\"\n").unwrap();
+        let out = dir.path().join("out");
+        let (p, r) = (format!("--scan-points={points}"), format!("--refine={refine}"));
+        let o = piezostep(&["explain", exp.to_str().unwrap(), &p, &r, "--quiet", "--out", out.to_str().unwrap()]);
+        judge(&o, "", &["--scan-points".to_string(), "--refine".to_string()], &out)?;
+    }
+}
+
+/// A finished two-point ROM sweep of the kinematic tripod, made once.
+fn shard_template() -> &'static Path {
+    static DIR: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let o = piezostep(&[
+            "sweep",
+            repo().join("scenes/tripod.toml").to_str().unwrap(),
+            "--vary",
+            "drive.amplitude=100e-6,120e-6",
+            "--shard",
+            "1/1",
+            "--engine",
+            "rom",
+            "--quiet",
+            "--out",
+            dir.path().join("s").to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        dir
+    })
+    .path()
+}
+
+proptest! {
+    #![proptest_config(config(24))]
+
+    #[test]
+    fn a_mutated_shard_is_merged_or_rejected_by_name(
+        pick in any::<prop::sample::Index>(),
+        value in any_value(),
+        cell in prop_oneof![
+            Just("NaN".to_string()), Just("inf".to_string()), Just("x".to_string()), Just("".to_string()),
+            Just("2".to_string()), Just("-0".to_string()), any::<f64>().prop_map(|x| x.to_string()),
+        ],
+        (row, column) in (any::<prop::sample::Index>(), any::<prop::sample::Index>()),
+        in_csv in any::<bool>(),
+    ) {
+        let template = shard_template().join("s");
+        let dir = tempfile::tempdir().unwrap();
+        let shard = dir.path().join("shard");
+        std::fs::create_dir_all(&shard).unwrap();
+        let manifest = std::fs::read_to_string(template.join("sweep.json")).unwrap();
+        let csv = std::fs::read_to_string(template.join("sweep.csv")).unwrap();
+        let mut names = vec!["sweep.json".to_string(), "sweep.csv".to_string()];
+        let mut error_cell = false;
+        let (manifest, csv) = if in_csv {
+            let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+            let r = 1 + row.index(lines.len() - 1);
+            let mut cells: Vec<String> = lines[r].split(',').map(String::from).collect();
+            let k = column.index(cells.len());
+            error_cell = k == cells.len() - 1;
+            cells[k] = cell;
+            lines[r] = cells.join(",");
+            (manifest, lines.join("\n") + "\n")
+        } else {
+            // A JSON leaf replaced by any value (as JSON).
+            let mut m: serde_json::Value = serde_json::from_str(&manifest).unwrap();
+            let mut paths = Vec::new();
+            json_leaves(&m, String::new(), &mut paths);
+            let path = pick.get(&paths).clone();
+            names.extend(path.split('/').filter(|p| !p.is_empty()).map(String::from));
+            let v = serde_json::to_value(&value).unwrap_or(serde_json::Value::Null);
+            if let Some(slot) = m.pointer_mut(&path) {
+                *slot = v;
+            }
+            (m.to_string(), csv)
+        };
+        std::fs::write(shard.join("sweep.json"), manifest).unwrap();
+        std::fs::write(shard.join("sweep.csv"), csv).unwrap();
+        let out = dir.path().join("merged");
+        let o = piezostep(&["merge", shard.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        // The `error` column is free text (a point's failure message): a
+        // "NaN" there is words, not a number, so only the exit is judged.
+        let checked = if error_cell { Path::new("/nonexistent") } else { out.as_path() };
+        judge(&o, "shard", &names, checked)?;
+    }
+}
+
+/// JSON pointers of every leaf of `v`.
+fn json_leaves(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                json_leaves(x, format!("{at}/{k}"), out);
+            }
+        }
+        serde_json::Value::Array(a) if !a.is_empty() => {
+            for (i, x) in a.iter().enumerate() {
+                json_leaves(x, format!("{at}/{i}"), out);
+            }
+        }
+        _ => out.push(at),
+    }
+}

@@ -148,7 +148,7 @@ fn bad_set_values_name_the_key_and_what_is_allowed() {
     expect_error(
         None,
         &["drive.frequency=nan"],
-        &["drive.frequency", "> 0 Hz"],
+        &["drive.frequency", "1e-3 to 1e6 Hz"],
     );
     expect_error(None, &["drive.frequency=-5"], &["drive.frequency"]);
     expect_error(

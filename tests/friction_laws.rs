@@ -86,7 +86,18 @@ fn the_stribeck_law_becomes_coulomb_as_the_stribeck_velocity_vanishes() {
 fn the_stiff_integration_matches_a_tight_reference() {
     // The default tolerance (1e-7 per step) against 1e-11, LuGre on both
     // devices, kinematic tips and the lab tripod's voltage-driven legs:
-    // the steady mean and p2p velocity agree to 1e-5 of the p2p.
+    // the steady mean and p2p velocity agree to 1e-5 of the p2p. The runs
+    // keep only their latest cycles (Approach::Shooting: a bristle device
+    // is not shot, only run from rest): at 1e-11 the lab tripod takes
+    // ~23 000 steps a cycle, and its whole run from rest would exceed the
+    // memory budget (MAX_SEGMENTS).
+    let steady = |name: &str, sets: &[&str]| {
+        let plan = plan(name, sets);
+        let (device, _) = device(&plan).unwrap();
+        let (s, m) = steady_metrics(&device, &plan.simulation, Approach::Shooting).unwrap();
+        assert!(s.converged, "{name} {sets:?}");
+        m
+    };
     for (name, extra) in [
         ("tripod.toml", None),
         ("stage.toml", None),
@@ -94,9 +105,9 @@ fn the_stiff_integration_matches_a_tight_reference() {
     ] {
         let mut sets = vec!["friction.law=\"lugre\""];
         sets.extend(extra);
-        let (_, _, loose) = steady(name, &sets);
+        let loose = steady(name, &sets);
         sets.push("simulation.bristle_tolerance=1e-11");
-        let (_, _, tight) = steady(name, &sets);
+        let tight = steady(name, &sets);
         let scale = tight.p2p_velocity;
         let dv = (loose.mean_velocity - tight.mean_velocity).abs();
         let dp = (loose.p2p_velocity - tight.p2p_velocity).abs();

@@ -26,7 +26,44 @@ pub struct SteadyState {
     /// [`Approach::Settled`] was asked for and succeeded (the run from rest then stops at the cycle
     /// shooting started from, and the steady cycle follows it).
     pub shooting: Option<ShotOrbit>,
+    /// The cycles the steady figures are taken over: one for a converged
+    /// run; for one that did not converge, the repeating orbit it ended
+    /// in, or its last cycles.
+    pub orbit: Orbit,
 }
+
+/// The cycles over which a run's steady figures (v̄, p2p, stick
+/// fraction, the measured chain) are taken, starting at
+/// [`SteadyState::cycle_start`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Orbit {
+    /// How many (loop) periods: the orbit's period n when it repeats, else
+    /// the last cycles the run kept.
+    pub cycles: usize,
+    /// Whether those cycles repeat the ones before them to
+    /// [`ORBIT_TOLERANCE`] (a period-n orbit; true for a converged run).
+    pub repeats: bool,
+    /// Standard deviation of the per-cycle mean velocities over them, m/s
+    /// (0 for a period-1 orbit).
+    pub mean_velocity_spread: f64,
+}
+
+impl Orbit {
+    /// A converged run: its one steady cycle.
+    pub const STEADY: Orbit = Orbit {
+        cycles: 1,
+        repeats: true,
+        mean_velocity_spread: 0.0,
+    };
+}
+
+/// Cycle-to-cycle distance, a fraction of the tip-velocity range, within
+/// which an unconverged run's last n cycles count as repeating the n
+/// before them (a period-n orbit). Looser than a scene's steady tolerance
+/// (1e-7 … 1e-9): a long orbit still contracts slowly while coexisting
+/// stick/slip patterns differ by O(1) of the range, so 1e-4 tells them
+/// apart and finds the orbit before the run ends.
+pub const ORBIT_TOLERANCE: f64 = 1e-4;
 
 /// How the steady cycle is reached.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -121,10 +158,15 @@ pub fn steady_state(
         approach,
     )?;
     // Cycle `k` spans [(k − 1) T, k T].
-    let (cycle_index, converged, shooting) = match outcome {
-        Outcome::Steady(k) => (k, true, None),
-        Outcome::Unsteady => (max_cycles, false, None),
-        Outcome::Shot(k, orbit) => (k, true, Some(orbit)),
+    let (cycle_index, converged, shooting, orbit) = match outcome {
+        Outcome::Steady(k) => (k, true, None, Orbit::STEADY),
+        Outcome::Unsteady => {
+            let (lo, hi) = device.system().tip_velocity_range();
+            let within = ORBIT_TOLERANCE.max(tolerance) * (hi - lo).max(f64::MIN_POSITIVE);
+            let orbit = repeating_orbit(&trajectory, max_cycles, period, samples, within);
+            (max_cycles + 1 - orbit.cycles, false, None, orbit)
+        }
+        Outcome::Shot(k, shot) => (k, true, Some(shot), Orbit::STEADY),
     };
     Ok(SteadyState {
         cycle_start: (cycle_index - 1) as f64 * period,
@@ -133,7 +175,54 @@ pub fn steady_state(
         cycle_index,
         trajectory,
         shooting,
+        orbit,
     })
+}
+
+/// The orbit an unconverged run ended in: the smallest n for which its
+/// last n cycles (of `end` run, each of `period`) repeat the n before
+/// them within `within` (m/s, sup-norm of the velocity sampled at
+/// `samples` points a cycle), n up to half the cycles `tr` holds; where no
+/// n does, all the whole cycles it holds, flagged.
+pub fn repeating_orbit(
+    tr: &Trajectory,
+    end: usize,
+    period: f64,
+    samples: usize,
+    within: f64,
+) -> Orbit {
+    let first = tr.segments.first().map_or(0.0, |s| s.t0);
+    let held = (((end as f64 * period - first) / period + 1e-9).floor() as usize).clamp(1, end);
+    // Each held cycle's velocity samples, oldest first.
+    let cycles: Vec<Vec<f64>> = (end - held..end)
+        .map(|k| {
+            (0..=samples)
+                .map(|j| tr.state((k as f64 + j as f64 / samples as f64) * period).v)
+                .collect()
+        })
+        .collect();
+    let apart = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    let found = (1..=held / 2)
+        .find(|&n| (held - n..held).all(|k| apart(&cycles[k], &cycles[k - n]) <= within));
+    let n = found.unwrap_or(held);
+    let means: Vec<f64> = (end - n..end)
+        .map(|k| {
+            let t = k as f64 * period;
+            (tr.state(t + period).y - tr.state(t).y) / period
+        })
+        .collect();
+    let mean = means.iter().sum::<f64>() / n as f64;
+    let spread = (means.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+    Orbit {
+        cycles: n,
+        repeats: found.is_some(),
+        mean_velocity_spread: spread,
+    }
 }
 
 /// How a run from rest ended.
@@ -244,11 +333,14 @@ fn run_until_steady(
                 Some(cycles) => cycles,
                 None => shooting::run_from(m, &spec, &o.state, 3)?,
             };
-            let mut out = tr.clone();
-            out.append(cycles);
-            if settled_before(&out, done, threshold, &distance) {
-                return Ok((out, Outcome::Shot(done + 1, o.clone())));
+            // Appended in place and cut back if not settled: a copy of
+            // the run from rest would double its memory.
+            let kept = tr.segments.len();
+            tr.append(cycles);
+            if settled_before(&tr, done, threshold, &distance) {
+                return Ok((tr, Outcome::Shot(done + 1, o.clone())));
             }
+            tr.segments.truncate(kept);
         }
         let finished = found.map_or(done >= max_cycles, |k| done >= (k + 2).min(max_cycles));
         if finished {
@@ -258,10 +350,21 @@ fn run_until_steady(
         let next = (done + CHUNK).min(max_cycles);
         let t0 = done as f64 * period;
         let v0 = tr.state(t0).v;
-        let more = device.simulate(t0, next as f64 * period, v0, Some(&tr))?;
+        // The piece may keep what the run so far leaves of the budget.
+        let room = crate::rom::trajectory::MAX_SEGMENTS.saturating_sub(tr.segments.len());
+        let more = device.simulate_within(t0, next as f64 * period, v0, Some(&tr), room)?;
         if approach == Approach::Shooting && found.is_none() {
-            // Only the last cycle is compared with what comes next.
-            keep_from(&mut tr, t0 - period);
+            // Only the last cycle is compared with what comes next; the
+            // last half of the allowed cycles are kept for the orbit an
+            // unconverged run ends in (its period up to a quarter of
+            // them), fewer where they would take more than half the
+            // memory budget (a stiff law's thousands of steps a cycle).
+            let mut keep = (max_cycles / 2).max(1);
+            keep_from(&mut tr, t0 - keep as f64 * period);
+            while keep > 1 && tr.segments.len() > crate::rom::trajectory::MAX_SEGMENTS / 2 {
+                keep /= 2;
+                keep_from(&mut tr, t0 - keep as f64 * period);
+            }
         }
         tr.append(more);
         done = next;

@@ -70,14 +70,29 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|message| Failure { code: 2, message })?;
     let engine = args.engine.unwrap_or(exp.file.engine);
-    if !(args.jacobian_step > 0.0 && args.jacobian_step <= 0.25) {
+    // 1e-9 of the box still moves every fitted value (f64 resolves 2e-16
+    // of it), so the finite differences exist.
+    if !(args.jacobian_step >= 1e-9 && args.jacobian_step <= 0.25) {
         return Err(Failure {
             code: 2,
             message: format!(
-                "--jacobian-step {}: a fraction of the box in (0, 0.25]",
+                "--jacobian-step {:e}: a fraction of the box in [1e-9, 0.25]",
                 args.jacobian_step
             ),
         });
+    }
+    // Ceilings before anything is allocated: 4 × starts points are
+    // screened, each a model run per experiment point.
+    for (flag, n, lo, hi) in [
+        ("--starts", args.starts as u64, 1, 1000),
+        ("--iterations", args.iterations, 1, 100_000),
+    ] {
+        if !(lo..=hi).contains(&n) {
+            return Err(Failure {
+                code: 2,
+                message: format!("{flag} {n}: an integer from {lo} to {hi}"),
+            });
+        }
     }
     let opts = CalibrationOptions {
         fits,
@@ -88,7 +103,7 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         jacobian_step: args.jacobian_step,
     };
     let spinner = super::spinner(args.quiet || args.json, "calibrating");
-    let cal = calibrate(&exp, &opts)?;
+    let cal = calibrate(&exp, &opts).map_err(super::in_file(&args.experiment))?;
     let dir = args
         .out
         .clone()
@@ -109,7 +124,7 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(std::path::Path::new("."));
-        std::fs::write(file, calibrated_scene(&exp, &cal, parent)?)?;
+        super::write_file(file, calibrated_scene(&exp, &cal, parent)?)?;
         written.push(file.clone());
     }
     if args.json {

@@ -6,6 +6,12 @@ use crate::experiment::Experiment;
 use crate::study::explain::{explain, write_explanation, ExplainOptions};
 use std::path::PathBuf;
 
+/// Most points of `explain`'s first scan over a candidate.
+pub const MAX_SCAN_POINTS: usize = 1000;
+/// Most bisections of a bracket (2⁻⁶⁰ of the range is below f64's
+/// resolution of any scanned key).
+pub const MAX_REFINE: usize = 60;
+
 /// `explain` options.
 #[derive(Debug, clap::Args)]
 pub struct ExplainArgs {
@@ -30,18 +36,26 @@ pub struct ExplainArgs {
 
 pub(super) fn run(args: &ExplainArgs) -> Result<(), Failure> {
     let exp = Experiment::load(&args.experiment)?;
-    if args.scan_points < 2 {
-        return Err(Failure {
-            code: 2,
-            message: format!("--scan-points {}: at least 2", args.scan_points),
-        });
+    // Ceilings checked before anything is allocated: each point is a
+    // model evaluation per candidate (the shipped scan takes 9, 6).
+    let counts = [
+        ("--scan-points", args.scan_points, 2, MAX_SCAN_POINTS),
+        ("--refine", args.refine, 0, MAX_REFINE),
+    ];
+    for (flag, n, lo, hi) in counts {
+        if !(lo..=hi).contains(&n) {
+            return Err(Failure {
+                code: 2,
+                message: format!("{flag} {n}: an integer from {lo} to {hi}"),
+            });
+        }
     }
     let opts = ExplainOptions {
         scan_points: args.scan_points,
         refine: args.refine,
     };
     let spinner = super::spinner(args.quiet || args.json, "sizing the candidates");
-    let x = explain(&exp, &opts)?;
+    let x = explain(&exp, &opts).map_err(super::in_file(&args.experiment))?;
     spinner.finish_and_clear();
     let dir = args
         .out

@@ -79,17 +79,19 @@ pub(super) fn run(args: &FeedforwardArgs) -> Result<(), Failure> {
         ))
     });
     if let Some(dir) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
+        super::create_dir(dir)?;
     }
     write_voltage_csv(&csv, &signals)?;
     let json = csv.with_extension("json");
     let text = serde_json::to_string_pretty(&summary).expect("summary serializes");
-    std::fs::write(&json, &text)?;
+    super::write_file(&json, &text)?;
     if let Some(frf) = &args.frf_out {
         let plant = actuator_plant(&plan.device.nominal.actuators)?;
         let f_max = 4.0 * plant.tips.iter().map(|t| t.omega).fold(0.0, f64::max)
             / (2.0 * std::f64::consts::PI);
-        model_frf(&plant, f_max, 4001).write(frf)?;
+        model_frf(&plant, f_max, 4001)
+            .write(frf)
+            .map_err(|e| super::write_failure(frf, e))?;
     }
     if args.json {
         println!("{text}");

@@ -210,6 +210,7 @@ impl From<crate::job::JobError> for Failure {
             | JobError::Urdf(_)
             | JobError::Build(_)
             | JobError::Engine(_) => 2,
+            JobError::Integration(ref i) if i.is_input() => 2,
             _ => 1,
         };
         Failure {
@@ -256,6 +257,24 @@ impl From<crate::study::StudyError> for Failure {
             message: e.to_string(),
         }
     }
+}
+
+/// A failed write, naming the path (exit 1: not the input's fault).
+fn write_failure(path: &std::path::Path, e: std::io::Error) -> Failure {
+    Failure {
+        code: 1,
+        message: format!("cannot write {}: {e}", path.display()),
+    }
+}
+
+/// Write `contents` to `path`, a failure naming the path.
+fn write_file(path: &std::path::Path, contents: impl AsRef<[u8]>) -> Result<(), Failure> {
+    std::fs::write(path, contents).map_err(|e| write_failure(path, e))
+}
+
+/// Create the directory `path` (and its parents), a failure naming it.
+fn create_dir(path: &std::path::Path) -> Result<(), Failure> {
+    std::fs::create_dir_all(path).map_err(|e| write_failure(path, e))
 }
 
 impl From<std::io::Error> for Failure {
@@ -334,18 +353,57 @@ fn run_3d_with_progress(
 ) -> Result<crate::job::engine::EngineReport, Failure> {
     let bar = progress_bar(args, 1000);
     bar.set_message("3-D engine");
-    let report = crate::job::engine::run_3d(plan, |f| bar.set_position((f * 1000.0) as u64))?;
+    let report = crate::job::engine::run_3d(plan, |f| bar.set_position((f * 1000.0) as u64))
+        .map_err(job_failure(&args.scene, plan))?;
     bar.finish_and_clear();
     Ok(report)
 }
 
+/// A job's failure on the file `file` (an experiment): the message names it.
+fn in_file(file: &std::path::Path) -> impl Fn(crate::job::JobError) -> Failure + '_ {
+    move |e| {
+        let mut f = Failure::from(e);
+        let name = file.display().to_string();
+        if !f.message.contains(&name) {
+            f.message = format!("{name}: {}", f.message);
+        }
+        f
+    }
+}
+
+/// A job's failure on the scene at `scene`: the message names the file,
+/// and a simulation or Poincaré failure of a release scene (one whose
+/// experiment releases the device undriven on its track) says so.
+fn job_failure<'a>(
+    scene: &'a std::path::Path,
+    plan: &'a crate::plan::Plan,
+) -> impl Fn(crate::job::JobError) -> Failure + 'a {
+    use crate::job::JobError;
+    move |e| {
+        let release =
+            plan.release.is_some() && matches!(e, JobError::Poincare(_) | JobError::Integration(_));
+        let mut f = Failure::from(e);
+        let name = scene.display().to_string();
+        if !f.message.contains(&name) {
+            f.message = format!("{name}: {}", f.message);
+        }
+        if release {
+            f.message += " — this is a release scene ([release]: its experiment releases the device \
+                          undriven on its tilted track); `rom`, `poincare` and `run` analyse the driven steady state, \
+                          which it may not have: run its experiment instead (`piezostep validate EXPERIMENT`, \
+                          e.g. experiments/ramp.toml)";
+        }
+        f
+    }
+}
+
 /// Output directory of a run, created.
-fn output_dir(args: &SceneArgs, name: &str) -> std::io::Result<PathBuf> {
+fn output_dir(args: &SceneArgs, name: &str) -> Result<PathBuf, Failure> {
     let dir = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(name));
-    std::fs::create_dir_all(&dir)?;
+    create_dir(&dir)?;
     Ok(dir)
 }
 

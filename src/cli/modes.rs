@@ -18,7 +18,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let s = &report.summary;
     let text = serde_json::to_string_pretty(s).expect("summary serializes");
     let json = dir.join("modes.json");
-    std::fs::write(&json, &text)?;
+    super::write_file(&json, &text)?;
     if args.json {
         println!("{text}");
         return Ok(());

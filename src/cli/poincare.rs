@@ -27,15 +27,17 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
     let name = plan.name.clone();
     let bar = progress_bar(args, plan.analysis.poincare_shifts as u64);
     bar.set_message("poincare");
-    let (device, _) = device(&plan)?;
+    let failed = super::job_failure(&args.scene, &plan);
+    let (device, _) = device(&plan).map_err(&failed)?;
     // Only the steady cycle is needed (no settling): shooting reaches it
     // for voltage-driven tips; prescribed tips run from rest either way.
     let (steady, _) = steady_metrics(
         &device,
         &plan.simulation,
         crate::analysis::Approach::Shooting,
-    )?;
-    let (maps, region) = maps(&device, &plan, &steady, points, || bar.inc(1))?;
+    )
+    .map_err(&failed)?;
+    let (maps, region) = maps(&device, &plan, &steady, points, || bar.inc(1)).map_err(&failed)?;
     bar.finish_and_clear();
     let dir = output_dir(args, &name)?;
     write_poincare(&dir.join("poincare.csv"), &maps)?;
@@ -55,7 +57,7 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
             .collect(),
     };
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
-    std::fs::write(dir.join("poincare.json"), &json)?;
+    super::write_file(&dir.join("poincare.json"), &json)?;
     if args.json {
         println!("{json}");
     } else {

@@ -24,7 +24,8 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
     let report = run_rom(&plan, |stage| {
         bar.set_message(stage.to_string());
         bar.inc(1);
-    })?;
+    })
+    .map_err(super::job_failure(&args.scene, &plan))?;
     bar.finish_and_clear();
     let model = match plan.device.kind() {
         DeviceKind::Tripod => "A",
@@ -57,7 +58,7 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
     write_switches(&dir.join("switches.csv"), &s.trajectory, 0.0, run_end)?;
     write_poincare(&dir.join("poincare.csv"), &report.maps)?;
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
-    std::fs::write(dir.join("summary.json"), &json)?;
+    super::write_file(&dir.join("summary.json"), &json)?;
     if !report.sensitivity.is_empty() {
         let title = format!("piezostep rom — {name}: steady-state velocity error e_ss (MODEL §5)");
         crate::study::write_sensitivity_figure(&report.sensitivity, &title, &dir)?;
@@ -79,10 +80,21 @@ fn print_human(s: &Summary, dir: &std::path::Path) {
         "piezostep rom — scene '{}' (model {}, {} tips, {} friction, {} Hz)",
         s.scene, s.model, s.tip, s.friction_law, s.frequency
     );
+    let o = &s.steady_orbit;
     let steady = if s.steady_converged {
-        ""
+        String::new()
+    } else if o.repeats {
+        format!(
+            " (NOT converged: an orbit of period {} cycles, figures over it; per-cycle v̄ spread {})",
+            o.cycles,
+            mm_s(o.mean_velocity_spread)
+        )
     } else {
-        " (NOT converged: raise simulation.max_cycles)"
+        format!(
+            " (NOT converged, no repeat found: figures over the last {} cycles, per-cycle v̄ spread {}; raise simulation.max_cycles)",
+            o.cycles,
+            mm_s(o.mean_velocity_spread)
+        )
     };
     println!("  steady state from cycle {}{}", s.steady_cycle, steady);
     println!("  mean velocity        {}", mm_s(s.core.mean_velocity));

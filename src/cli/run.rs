@@ -40,7 +40,7 @@ pub(super) fn run(
     write_engine_contacts(&dir.join("engine_contacts.csv"), &report.run)?;
     write_maps(&dir, &report)?;
     let json = serde_json::to_string_pretty(&report.summary).expect("summary serializes");
-    std::fs::write(dir.join("engine_summary.json"), &json)?;
+    super::write_file(&dir.join("engine_summary.json"), &json)?;
     if let Some(rec) = rec {
         rerun_log::log_engine_report(&rec, &report)?;
         rerun_log::close(rec)?;

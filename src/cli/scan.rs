@@ -51,7 +51,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
         ),
     };
     let json = serde_json::to_string_pretty(&summary).expect("scan serializes");
-    std::fs::write(dir.join("scan.json"), &json)?;
+    super::write_file(&dir.join("scan.json"), &json)?;
     figure(&scan, &name, &dir)?;
     if args.json {
         println!("{json}");

@@ -278,6 +278,18 @@ pub enum ExperimentError {
     },
 }
 
+/// Largest magnitude of a measured number (m/s, m, s): nothing a
+/// stick-slip rig measures comes near it, and it keeps every residual
+/// (model − measured)/σ and its square finite.
+pub const MAX_MEASURED: f64 = 1e3;
+/// Smallest standard uncertainty (SI): below a femtometre, or a fm/s, a
+/// σ is not a measurement's.
+pub const MIN_SIGMA: f64 = 1e-15;
+
+/// Most `[[point]]`s of one experiment (each is a model run per
+/// evaluation of a calibration).
+pub const MAX_POINTS: usize = 1000;
+
 impl Experiment {
     /// Read and check the experiment at `path`.
     pub fn load(path: &Path) -> Result<Self, ExperimentError> {
@@ -299,8 +311,35 @@ impl Experiment {
             invalid(key, e.into_inner().to_string().trim().replace('\n', " "))
         })?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        if file.points.is_empty() {
-            return Err(invalid("point".into(), "at least one [[point]]".into()));
+        // It names the output directory: a file name, never a path.
+        crate::text::check_file_name(&file.name).map_err(|m| invalid("name".into(), m))?;
+        if file.points.is_empty() || file.points.len() > MAX_POINTS {
+            return Err(invalid(
+                "point".into(),
+                format!(
+                    "from 1 to {MAX_POINTS} [[point]]s ({} given)",
+                    file.points.len()
+                ),
+            ));
+        }
+        for (i, p) in file.points.iter().enumerate() {
+            let first = file.points[..i]
+                .iter()
+                .position(|q| q.label == p.label || q.set == p.set);
+            if let Some(j) = first {
+                let what = if file.points[j].label == p.label {
+                    "label"
+                } else {
+                    "conditions (set)"
+                };
+                return Err(invalid(
+                    format!("point[{i}]"),
+                    format!(
+                        "repeats the {what} of point[{j}] (\"{}\"): give each condition once, under its own label, with every quantity measured there in its `measured` list",
+                        file.points[j].label
+                    ),
+                ));
+            }
         }
         let mut series = Vec::new();
         for (i, p) in file.points.iter().enumerate() {
@@ -419,16 +458,22 @@ fn check_point(p: &Point, i: usize, procedure: Procedure) -> Result<(), (String,
         ));
     }
     for (j, d) in p.measured.iter().enumerate() {
-        if !d.value.is_finite() {
+        if !(d.value.is_finite() && d.value.abs() <= MAX_MEASURED) {
             return Err((
                 format!("point[{i}].measured[{j}].value"),
-                "a finite number (SI)".into(),
+                format!(
+                    "{}: a finite number within ±{MAX_MEASURED:e} (SI: m/s)",
+                    crate::text::short_number(d.value)
+                ),
             ));
         }
-        if !(d.sigma.is_finite() && d.sigma > 0.0) {
+        if !(d.sigma.is_finite() && (MIN_SIGMA..=MAX_MEASURED).contains(&d.sigma)) {
             return Err((
                 format!("point[{i}].measured[{j}].sigma"),
-                "a finite uncertainty > 0 (if none was published, assume one and say so in sigma_note with sigma_published = false)".into(),
+                format!(
+                    "{}: a finite uncertainty from {MIN_SIGMA:e} to {MAX_MEASURED:e} (if none was published, assume one and say so in sigma_note with sigma_published = false)",
+                    crate::text::short_number(d.sigma)
+                ),
             ));
         }
         if !d.sigma_published && d.sigma_note.is_none() {
@@ -439,10 +484,13 @@ fn check_point(p: &Point, i: usize, procedure: Procedure) -> Result<(), (String,
         }
     }
     if let Some(s) = &p.series {
-        if !(s.sigma.is_finite() && s.sigma > 0.0) {
+        if !(s.sigma.is_finite() && (MIN_SIGMA..=MAX_MEASURED).contains(&s.sigma)) {
             return Err((
                 format!("point[{i}].series.sigma"),
-                "a finite uncertainty > 0 m".into(),
+                format!(
+                    "{}: a finite uncertainty from {MIN_SIGMA:e} to {MAX_MEASURED:e} m",
+                    crate::text::short_number(s.sigma)
+                ),
             ));
         }
         if procedure != Procedure::Release {
@@ -485,8 +533,15 @@ fn read_series(path: &Path, spec: &SeriesSpec) -> Result<(Vec<f64>, Vec<f64>), S
         let num = |c: usize| -> Result<f64, String> {
             rec.get(c)
                 .and_then(|s| s.trim().parse::<f64>().ok())
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| format!("{}: row {}: not a finite number", path.display(), row + 1))
+                .filter(|v| v.is_finite() && v.abs() <= MAX_MEASURED)
+                .ok_or_else(|| {
+                    format!(
+                        "{}: row {}, column '{}': not a finite number within ±{MAX_MEASURED:e} (s, m)",
+                        path.display(),
+                        row + 1,
+                        headers.get(c).unwrap_or("?")
+                    )
+                })
         };
         t.push(num(ct)?);
         y.push(num(cy)?);

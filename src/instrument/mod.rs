@@ -131,6 +131,10 @@ pub struct Measured {
     pub seed: u64,
 }
 
+/// Most samples (or video frames) one measured record may hold: it is
+/// held in memory at ~63 bytes a sample.
+pub const MAX_SAMPLES: usize = 10_000_000;
+
 /// Why an instrument section cannot be used.
 #[derive(Clone, Debug, PartialEq)]
 pub struct InstrumentError {
@@ -179,12 +183,16 @@ impl Instrument {
         if rate * period < 4.0 {
             return bad("adc.rate", "at least 4 samples per drive period");
         }
-        // The record is held in memory: at most 10⁸ samples (0.8 GB).
+        // The record is held in memory, ~63 bytes a sample through the
+        // chain (times, true and read positions, flags, each filter's
+        // output, velocity, the kept series): at most MAX_SAMPLES (0.63 GB).
         let samples = rate * period * (self.record_periods + self.warmup_periods) as f64;
-        if samples > 1e8 {
+        if samples > MAX_SAMPLES as f64 {
             return bad(
                 "adc.rate",
-                "at most 1e8 samples over the record and its warm-up (rate × period × periods)",
+                &format!(
+                    "at most {MAX_SAMPLES:e} samples over the record and its warm-up (rate × period × periods = {samples:.3e}; the memory budget)"
+                ),
             );
         }
         for (i, f) in self.filters.iter().enumerate() {

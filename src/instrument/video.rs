@@ -51,8 +51,14 @@ impl Video {
             return bad("distance", "a finite distance ≥ 0 m");
         }
         let frames = self.max_time * self.frame_rate;
-        if !(self.max_time.is_finite() && (2.0..=1e8).contains(&frames)) {
-            return bad("max_time", "a finite time covering 2 to 1e8 frames, s");
+        if !(self.max_time.is_finite() && (2.0..=super::MAX_SAMPLES as f64).contains(&frames)) {
+            return bad(
+                "max_time",
+                &format!(
+                    "a finite time covering 2 to {:e} frames at instrument.video.frame_rate, s (the memory budget)",
+                    super::MAX_SAMPLES as f64
+                ),
+            );
         }
         Ok(())
     }

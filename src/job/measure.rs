@@ -48,7 +48,9 @@ pub fn measure_rom(plan: &Plan, steady: &SteadyState, mean_velocity: f64) -> Opt
     let tr = &steady.trajectory;
     let t0 = steady.cycle_start;
     let y0 = tr.state(t0).y;
-    let position = periodic_position(|s| tr.state(t0 + s).y - y0, steady.period, mean_velocity);
+    // The orbit repeated (one cycle when converged).
+    let orbit = steady.period * steady.orbit.cycles as f64;
+    let position = periodic_position(|s| tr.state(t0 + s).y - y0, orbit, mean_velocity);
     measure_periodic(plan, &position)
 }
 

@@ -299,7 +299,13 @@ pub fn steady_metrics(
         sim.samples_per_cycle,
         approach,
     )?;
-    let metrics = analysis::cycle_metrics(&steady.trajectory, steady.cycle_start, steady.period);
+    // Over the orbit: one cycle when converged, else the repeating orbit
+    // (or the last cycles) the run ended in, never one cycle of it.
+    let metrics = analysis::cycle_metrics(
+        &steady.trajectory,
+        steady.cycle_start,
+        steady.period * steady.orbit.cycles as f64,
+    );
     Ok((steady, metrics))
 }
 

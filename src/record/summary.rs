@@ -94,6 +94,11 @@ pub struct Summary {
     /// voltage-driven tips the first cycle after the settled run from rest,
     /// where the orbit shooting found begins.
     pub steady_cycle: usize,
+    /// The cycles the figures are taken over (from `steady_cycle` on): for
+    /// a run that did not converge, the repeating orbit it ended in (its
+    /// period in cycles, `repeats` true) or its last cycles (`repeats`
+    /// false), with the spread of the per-cycle mean velocities.
+    pub steady_orbit: crate::analysis::steady::Orbit,
     /// Per contact: fraction of the period sticking.
     pub contact_stick_fraction: Vec<f64>,
     /// Per contact: fraction of the period in the potential sticking set.
@@ -140,6 +145,7 @@ impl Summary {
             frequency: 1.0 / report.steady.period,
             steady_converged: report.steady.converged,
             steady_cycle: report.steady.cycle_index,
+            steady_orbit: report.steady.orbit,
             contact_stick_fraction: m.contact_stick_fraction.clone(),
             potential_stick_fraction: report.sticking.potential_fraction.clone(),
             sticking: report.sticking.clone(),

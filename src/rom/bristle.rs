@@ -27,7 +27,8 @@ use super::ode::Step;
 use super::rosenbrock::{linearise, rosenbrock_step};
 use super::system::ContactState;
 use super::trajectory::{
-    hermite_poly, BodyState, ContactEnds, IntegratedStep, Motion, Segment, Trajectory,
+    hermite_poly, BodyState, ContactEnds, IntegratedStep, Motion, Recorder, Segment, Trajectory,
+    MAX_SEGMENTS,
 };
 
 /// Body `[y_b, v_b]`, `[y_i, v_i]` per contact (modal tips), then `z_i` per contact.
@@ -179,9 +180,27 @@ impl BristleSystem {
         tips_start: &[BodyState],
         z_start: &[f64],
     ) -> Result<(Trajectory, StepCounts), IntegrationError> {
+        self.simulate_within(t_start, t_end, v_start, tips_start, z_start, MAX_SEGMENTS)
+    }
+
+    /// [`simulate`](Self::simulate) keeping at most `limit` steps (refused
+    /// past them: [`IntegrationError::Budget`]).
+    pub fn simulate_within(
+        &self,
+        t_start: f64,
+        t_end: f64,
+        v_start: f64,
+        tips_start: &[BodyState],
+        z_start: &[f64],
+        limit: usize,
+    ) -> Result<(Trajectory, StepCounts), IntegrationError> {
         let mut segments = Vec::new();
         let x0 = self.start(v_start, tips_start, z_start);
-        let (_, counts) = self.integrate(t_start, t_end, x0, Some(&mut segments))?;
+        let record = Recorder {
+            segments: &mut segments,
+            limit,
+        };
+        let (_, counts) = self.integrate(t_start, t_end, x0, Some(record))?;
         let trajectory = Trajectory {
             system: self.modal.system().clone(),
             segments,
@@ -208,7 +227,7 @@ impl BristleSystem {
         t_start: f64,
         t_end: f64,
         mut x: State,
-        mut record: Option<&mut Vec<Segment>>,
+        mut record: Option<Recorder>,
     ) -> Result<(State, StepCounts), IntegrationError> {
         let period = self.modal.system().period();
         let scale = self.scales();
@@ -263,8 +282,8 @@ impl BristleSystem {
                 }
             }
             let (h_done, x_new, end) = done;
-            if let Some(segments) = record.as_mut() {
-                segments.push(self.segment(t, (&x, &start), h_done, (&x_new, &end)));
+            if let Some(r) = record.as_mut() {
+                r.push(self.segment(t, (&x, &start), h_done, (&x_new, &end)), t)?;
             }
             t += h_done;
             x = x_new;

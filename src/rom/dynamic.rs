@@ -32,7 +32,9 @@ use super::friction::{FrictionLaw, LawKind};
 use super::ode::{dopri5_step_from, Step};
 use super::system::{ContactState, FrictionSystem};
 use super::tip::VoltageInput;
-use super::trajectory::{BodyState, ContactEnds, IntegratedStep, Motion, Segment, Trajectory};
+use super::trajectory::{
+    BodyState, ContactEnds, IntegratedStep, Motion, Recorder, Segment, Trajectory, MAX_SEGMENTS,
+};
 use crate::piezo::{SampledSignal, TipModel};
 use crate::poly::{illinois, Bracket};
 use nalgebra::{SMatrix, SVector};
@@ -592,8 +594,25 @@ impl ModalSystem {
         v_start: f64,
         tips_start: &[BodyState],
     ) -> Result<Trajectory, IntegrationError> {
-        let mut segments = Vec::with_capacity(self.steps_estimate(t_start, t_end));
-        self.integrate(t_start, t_end, v_start, tips_start, Some(&mut segments))?;
+        self.simulate_within(t_start, t_end, v_start, tips_start, MAX_SEGMENTS)
+    }
+
+    /// [`simulate`](Self::simulate) keeping at most `limit` steps (refused
+    /// past them: [`IntegrationError::Budget`]).
+    pub fn simulate_within(
+        &self,
+        t_start: f64,
+        t_end: f64,
+        v_start: f64,
+        tips_start: &[BodyState],
+        limit: usize,
+    ) -> Result<Trajectory, IntegrationError> {
+        let mut segments = Vec::with_capacity(self.steps_estimate(t_start, t_end).min(limit));
+        let record = Recorder {
+            segments: &mut segments,
+            limit,
+        };
+        self.integrate(t_start, t_end, v_start, tips_start, Some(record))?;
         Ok(Trajectory {
             system: self.system.clone(),
             segments,
@@ -651,7 +670,7 @@ impl ModalSystem {
         t_end: f64,
         v_start: f64,
         tips_start: &[BodyState],
-        mut record: Option<&mut Vec<Segment>>,
+        mut record: Option<Recorder>,
     ) -> Result<State, IntegrationError> {
         let period = self.system.period();
         let scale_y = self.system.peak_tip_amplitude().max(1e-12);
@@ -721,8 +740,11 @@ impl ModalSystem {
                 self.locate_switch(&states, &drive, t, &x, &start, h_try, (&step.x, &end))
             };
             let (h_done, x_new, end) = crossing.unwrap_or((h_try, step.x, end));
-            if let Some(segments) = record.as_mut() {
-                segments.push(self.segment(&states, t, &x, &start, h_done, &x_new, &end));
+            if let Some(r) = record.as_mut() {
+                r.push(
+                    self.segment(&states, t, &x, &start, h_done, &x_new, &end),
+                    t,
+                )?;
             }
             t += h_done;
             x = x_new;

@@ -28,7 +28,11 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum IntegrationError {
     /// Switching events did not advance time (a Zeno-like chatter).
-    #[error("integration stalled at t = {time} s after {events} switches without progress")]
+    #[error(
+        "integration stalled at t = {time} s after {events} switches without progress (stick/slip switches chatter at \
+         one instant: a contact held at the edge between sticking and slipping, which the scene's friction.mu_s, \
+         friction.mu_k, track.tilt and drive set)"
+    )]
     Stalled {
         /// Time of the stall, s.
         time: f64,
@@ -41,6 +45,42 @@ pub enum IntegrationError {
         /// Time, s.
         time: f64,
     },
+    /// The trajectory kept in memory would exceed
+    /// [`MAX_SEGMENTS`](crate::rom::trajectory::MAX_SEGMENTS) steps: the
+    /// scene asks for steps too short (a stiff friction law, a tight
+    /// tolerance) for a run of its length.
+    #[error(
+        "the run needs more than {limit} integration steps in memory (the memory budget, ≈ {mb} MB) by t = {time:.4} s: \
+         the friction law's stiffness and damping (friction.sigma0, friction.sigma1, friction.sigma2), its velocities \
+         (friction.stribeck_velocity, friction.stick_velocity), simulation.bristle_tolerance or simulation.max_cycles ask for \
+         more steps than a run from rest may keep; soften them (docs/commands.md, memory budget)"
+    )]
+    Budget {
+        /// Time reached, s.
+        time: f64,
+        /// The ceiling, steps.
+        limit: usize,
+        /// The ceiling's size, MB.
+        mb: usize,
+    },
+}
+
+impl IntegrationError {
+    /// The budget error at `time`.
+    pub fn budget(time: f64) -> Self {
+        use crate::rom::trajectory::{Segment, MAX_SEGMENTS};
+        IntegrationError::Budget {
+            time,
+            limit: MAX_SEGMENTS,
+            mb: MAX_SEGMENTS * std::mem::size_of::<Segment>() / 1_000_000,
+        }
+    }
+
+    /// Whether the scene's settings caused it (refused as input, exit 2)
+    /// rather than the integrator failing.
+    pub fn is_input(&self) -> bool {
+        matches!(self, IntegrationError::Budget { .. })
+    }
 }
 
 /// Tip motion of one contact expanded about the current time.
@@ -100,6 +140,24 @@ pub fn simulate(
     t_end: f64,
     v_start: f64,
 ) -> Result<Trajectory, IntegrationError> {
+    simulate_within(
+        sys,
+        t_start,
+        t_end,
+        v_start,
+        crate::rom::trajectory::MAX_SEGMENTS,
+    )
+}
+
+/// [`simulate`] keeping at most `limit` segments (refused past them:
+/// [`IntegrationError::Budget`]).
+pub fn simulate_within(
+    sys: &FrictionSystem,
+    t_start: f64,
+    t_end: f64,
+    v_start: f64,
+    limit: usize,
+) -> Result<Trajectory, IntegrationError> {
     let mut run = Run::new(sys, t_start, v_start);
     let mut stalls = 0usize;
     while run.t < t_end {
@@ -107,6 +165,9 @@ pub fn simulate(
         run.advance(t_end);
         if !(run.y.is_finite() && run.v.is_finite()) {
             return Err(IntegrationError::NonFinite { time: run.t });
+        }
+        if run.segments.len() > limit {
+            return Err(IntegrationError::budget(run.t));
         }
         stalls = if run.t > before { 0 } else { stalls + 1 };
         run.stalled = stalls;

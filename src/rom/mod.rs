@@ -125,12 +125,28 @@ impl Device {
         v0: f64,
         reference: Option<&Trajectory>,
     ) -> Result<Trajectory, IntegrationError> {
+        self.simulate_within(t0, t1, v0, reference, trajectory::MAX_SEGMENTS)
+    }
+
+    /// [`Device::simulate`] keeping at most `limit` steps: a run continued
+    /// in pieces gives each piece what is left of the memory budget
+    /// ([`trajectory::MAX_SEGMENTS`]) beside the run so far.
+    pub fn simulate_within(
+        &self,
+        t0: f64,
+        t1: f64,
+        v0: f64,
+        reference: Option<&Trajectory>,
+        limit: usize,
+    ) -> Result<Trajectory, IntegrationError> {
         match self {
-            Device::Prescribed(sys) => simulate(sys, t0, t1, v0),
-            Device::Voltage(v) => v.simulate(t0, t1, v0, &start_tips(v, t0, reference)),
+            Device::Prescribed(sys) => events::simulate_within(sys, t0, t1, v0, limit),
+            Device::Voltage(v) => {
+                v.simulate_within(t0, t1, v0, &start_tips(v, t0, reference), limit)
+            }
             Device::Bristle(b) => {
                 let (tips, z) = start_bristles(b, t0, reference);
-                Ok(b.simulate(t0, t1, v0, &tips, &z)?.0)
+                Ok(b.simulate_within(t0, t1, v0, &tips, &z, limit)?.0)
             }
         }
     }

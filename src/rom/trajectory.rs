@@ -13,6 +13,33 @@ use smallvec::SmallVec;
 /// contacts the devices have (an integration step allocates nothing).
 pub type PerContact<T> = SmallVec<[T; 2]>;
 
+/// Most segments one trajectory may hold: the memory budget of a run
+/// (a [`Segment`] is ~330 bytes, so ≈ 0.5 GB; a run from rest may be held
+/// twice while the steady orbit is appended). The shipped scenes need
+/// at most a few 10⁵ (the voltage tripod, one segment per DAC sample over
+/// 400 cycles: 2.9 × 10⁵).
+pub const MAX_SEGMENTS: usize = 1_500_000;
+
+/// Where an integrator keeps its steps, and how many it may keep (what is
+/// left of [`MAX_SEGMENTS`] beside the run it continues).
+pub(crate) struct Recorder<'a> {
+    /// The steps so far.
+    pub segments: &'a mut Vec<Segment>,
+    /// Most steps it may hold.
+    pub limit: usize,
+}
+
+impl Recorder<'_> {
+    /// Keep `segment` (reached at `t`, s), or refuse past the limit.
+    pub fn push(&mut self, segment: Segment, t: f64) -> Result<(), super::IntegrationError> {
+        if self.segments.len() >= self.limit {
+            return Err(super::IntegrationError::budget(t));
+        }
+        self.segments.push(segment);
+        Ok(())
+    }
+}
+
 /// How the body moves on one segment.
 // Integrated steps are stored inline: a voltage-driven run is one segment
 // per DAC sample, and a box per step was a sixth of its time; prescribed

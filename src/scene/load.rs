@@ -64,8 +64,27 @@ pub fn load_scene(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
     parse_scene(&text, path, sets)
 }
 
+/// [`load_scene`] with the checks of a scene that only the reduced-order
+/// model runs ([`Scene::validate_rom`]: the 3-D engine's step bounds left
+/// out).
+pub fn load_scene_rom(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let scene = parse_unvalidated(&text, path, sets)?;
+    scene.validate_rom(path)?;
+    Ok(scene)
+}
+
 /// Parse scene text (`path` is used in messages only), apply `sets`, validate.
 pub fn parse_scene(text: &str, path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
+    let scene = parse_unvalidated(text, path, sets)?;
+    scene.validate(path)?;
+    Ok(scene)
+}
+
+fn parse_unvalidated(text: &str, path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
     let mut tree = with_base(parse_tree(text, path)?, path, 0)?;
     for arg in sets {
         if let Err(e) = apply_set(&mut tree, arg, path) {
@@ -77,9 +96,7 @@ pub fn parse_scene(text: &str, path: &Path, sets: &[String]) -> Result<Scene, Sc
             apply_set(&mut tree, arg, path)?;
         }
     }
-    let scene = typed(tree, path)?;
-    scene.validate(path)?;
-    Ok(scene)
+    typed(tree, path)
 }
 
 fn parse_tree(text: &str, path: &Path) -> Result<Value, SceneError> {
@@ -161,17 +178,50 @@ pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneEr
             arg: arg.to_string(),
         });
     }
-    let value = toml::from_str::<toml::Table>(&format!("v = {}", raw.trim()))
+    let raw = raw.trim();
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}"))
         .ok()
         .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| Value::String(raw.trim().to_string()));
+    {
+        Some(v) => v,
+        // Digits TOML cannot hold as an integer are not a string.
+        None if is_integer_literal(raw) => {
+            return Err(SceneError::Invalid {
+                path: path.to_path_buf(),
+                key: key.to_string(),
+                value: shown(&Value::String(raw.to_string())),
+                allowed: format!(
+                    "an integer TOML can hold, {} to {} (or a float, e.g. 1e19)",
+                    i64::MIN,
+                    i64::MAX
+                ),
+            })
+        }
+        None => Value::String(raw.to_string()),
+    };
     let mut node = tree;
     let parts: Vec<&str> = key.split('.').collect();
     for part in &parts[..parts.len() - 1] {
         let table = node.as_table_mut().ok_or_else(|| not_a_table(path, key))?;
-        node = table
-            .entry(part.to_string())
-            .or_insert_with(|| Value::Table(Default::default()));
+        node = match element_key(part) {
+            // `a.list[i].b=v`: into element `i` of an array of tables the
+            // scene has (e.g. instrument.filters[0].order).
+            Some((name, i)) => {
+                let array = table
+                    .get_mut(name)
+                    .and_then(Value::as_array_mut)
+                    .ok_or_else(|| not_an_array(path, key))?;
+                let len = array.len();
+                array.get_mut(i).ok_or_else(|| SceneError::Schema {
+                    path: path.to_path_buf(),
+                    key: key.to_string(),
+                    message: format!("index {i} is outside the array (length {len})"),
+                })?
+            }
+            None => table
+                .entry(part.to_string())
+                .or_insert_with(|| Value::Table(Default::default())),
+        };
     }
     let table = node.as_table_mut().ok_or_else(|| not_a_table(path, key))?;
     let last = parts[parts.len() - 1];
@@ -241,6 +291,14 @@ fn fill_default_array(tree: &mut Value, arg: &str, path: &Path) -> bool {
 }
 
 /// `name[i]` → (`name`, i).
+/// `-123`, `+4_000`: an integer as TOML writes one, whatever its size.
+fn is_integer_literal(raw: &str) -> bool {
+    let digits = raw.strip_prefix(['+', '-']).unwrap_or(raw);
+    !digits.is_empty()
+        && digits.starts_with(|c: char| c.is_ascii_digit())
+        && digits.chars().all(|c| c.is_ascii_digit() || c == '_')
+}
+
 fn element_key(part: &str) -> Option<(&str, usize)> {
     let (name, rest) = part.split_once('[')?;
     let index = rest.strip_suffix(']')?.parse().ok()?;
@@ -296,7 +354,38 @@ fn typed(tree: Value, path: &Path) -> Result<Scene, SceneError> {
     })
 }
 
+/// Longest value text a message quotes in full.
+const SHOWN_CHARS: usize = 80;
+
+/// A value of the tree as a message shows it: numbers short, strings and
+/// arrays cut to [`SHOWN_CHARS`] characters.
+fn shown(v: &Value) -> String {
+    let text = match v {
+        Value::Float(x) => crate::text::short_number(*x),
+        Value::Array(a) => {
+            let items: Vec<String> = a.iter().map(shown).collect();
+            format!("[{}]", items.join(", "))
+        }
+        other => other.to_string(),
+    };
+    crate::text::short_text(&text, SHOWN_CHARS)
+}
+
 impl Scene {
+    /// The value at dotted `key` (`a.b[i].c` walks arrays) as a message
+    /// shows it, if the scene has one there.
+    pub fn value_text(&self, key: &str) -> Option<String> {
+        let tree = Value::try_from(self).ok()?;
+        let mut node = &tree;
+        for part in key.split('.') {
+            node = match element_key(part) {
+                Some((name, i)) => node.get(name)?.get(i)?,
+                None => node.get(part)?,
+            };
+        }
+        Some(shown(node))
+    }
+
     /// The same scene with the numeric value at `key` multiplied by `factor`
     /// (used by the sensitivity study). Not validated: call
     /// [`Scene::validate`] on the result.
@@ -326,6 +415,13 @@ impl Scene {
             .as_float()
             .or_else(|| node.as_integer().map(|i| i as f64))
             .expect("numeric_node checked"))
+    }
+
+    /// Whether the value at `key` is of an integer type in the schema (a
+    /// count, a seed, a bit depth): not a key a fit can vary smoothly.
+    pub fn is_integer_key(&self, key: &str) -> bool {
+        let mut tree = Value::try_from(self).expect("a scene always serializes");
+        numeric_node(&mut tree, key).is_ok_and(|n| n.is_integer())
     }
 
     /// Name for output files: `name`, else the file stem.

@@ -10,6 +10,6 @@ mod reference;
 mod schema;
 mod validate;
 
-pub use load::{apply_set, load_scene, parse_scene, SceneError};
+pub use load::{apply_set, load_scene, load_scene_rom, parse_scene, SceneError};
 pub use reference::{key_reference, key_rows, scene_schema, KeyRow};
 pub use schema::*;

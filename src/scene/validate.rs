@@ -13,8 +13,15 @@ use std::path::Path;
 /// error near 1.5 % and both shipped voltage scenes (0.015 and 0.039).
 pub const TIP_MODE_STEP: f64 = 0.05;
 
+/// Largest positive quantity a scene may hold in SI units: far beyond any
+/// stepper (a 1e12 kg stage, a 1e12 rad/s mode), small enough that the
+/// products the models form of several of them stay finite (1e308 kg made
+/// M g sin θ infinite, and infinity × 0 made it NaN).
+pub const MAX_QUANTITY: f64 = 1e12;
+
 struct Checker<'a> {
     path: &'a Path,
+    scene: &'a Scene,
 }
 
 impl Checker<'_> {
@@ -25,17 +32,25 @@ impl Checker<'_> {
             Err(SceneError::Invalid {
                 path: self.path.to_path_buf(),
                 key: key.to_string(),
-                value: value.to_string(),
+                // The value the scene holds at the key (an array as a
+                // whole, not its length or a difference of its elements);
+                // a rule on a derived number shows that number.
+                value: self
+                    .scene
+                    .value_text(key)
+                    .unwrap_or_else(|| crate::text::short_number(value)),
                 allowed: allowed.to_string(),
             })
         }
     }
+    /// A positive quantity, at most [`MAX_QUANTITY`]: a product of a few
+    /// such values (M g sin θ, μ N, ω² m) stays finite.
     fn positive(&self, key: &str, value: f64, unit: &str) -> Result<(), SceneError> {
         self.check(
             key,
             value,
-            value > 0.0,
-            &format!("a finite number > 0 {unit}"),
+            value > 0.0 && value <= MAX_QUANTITY,
+            &format!("a number > 0 {unit} and ≤ {MAX_QUANTITY:e}").replace("  ", " "),
         )
     }
     /// An integer in `min ..= max`. Every count has a ceiling: a count
@@ -116,21 +131,48 @@ impl Scene {
 
     /// Check every value against what the physics and the numerics allow.
     pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
-        let c = Checker { path };
+        self.validate_rom(path)?;
+        match &self.engine {
+            Some(e) => self.validate_engine_step(&Checker { path, scene: self }, e),
+            None => Ok(()),
+        }
+    }
+
+    /// [`validate`](Self::validate) without the 3-D engine's step bounds
+    /// (`engine.dt` against the drive period and the voltage-driven tips'
+    /// fastest mode, `engine.min_dt`): the checks of a scene that only the
+    /// reduced-order model runs (`explain`, a ROM calibration), which never
+    /// steps the engine. Every other `[engine]` value is still checked: the
+    /// ROM reads `engine.friction_scale` and `engine.tips`.
+    pub fn validate_rom(&self, path: &Path) -> Result<(), SceneError> {
+        let c = Checker { path, scene: self };
+        if let Some(name) = &self.name {
+            if let Err(why) = crate::text::check_file_name(name) {
+                return Err(SceneError::Schema {
+                    path: path.to_path_buf(),
+                    key: "name".into(),
+                    message: why,
+                });
+            }
+        }
         let d = &self.drive;
-        c.positive("drive.frequency", d.frequency, "Hz")?;
+        c.check(
+            "drive.frequency",
+            d.frequency,
+            (1e-3..=1e6).contains(&d.frequency),
+            "a frequency from 1e-3 to 1e6 Hz (a period from 1 µs to 1000 s)",
+        )?;
         c.check(
             "drive.skew",
             d.skew,
             d.skew >= 0.01 && d.skew <= 0.99,
             "t_n/T between 0.01 and 0.99",
         )?;
-        c.positive("drive.amplitude", d.amplitude, "m (peak-to-peak)")?;
         c.check(
             "drive.amplitude",
             d.amplitude,
-            d.amplitude < 0.1,
-            "below 0.1 m: piezo strokes are µm to mm",
+            d.amplitude >= 1e-12 && d.amplitude < 0.1,
+            "from 1e-12 m (peak-to-peak) to below 0.1 m: piezo strokes are µm to mm",
         )?;
         c.check(
             "drive.direction",
@@ -189,8 +231,10 @@ impl Scene {
             i.check(1.0 / d.frequency)
                 .map_err(|e| SceneError::Invalid {
                     path: path.to_path_buf(),
+                    value: self
+                        .value_text(&e.key)
+                        .unwrap_or_else(|| "(missing)".into()),
                     key: e.key,
-                    value: "(as given)".into(),
                     allowed: e.allowed,
                 })?;
         }
@@ -398,9 +442,9 @@ impl Scene {
         Ok(())
     }
 
-    fn validate_engine(&self, c: &Checker, e: &Engine) -> Result<(), SceneError> {
+    /// The engine's step bounds (see [`validate_rom`](Self::validate_rom)).
+    fn validate_engine_step(&self, c: &Checker, e: &Engine) -> Result<(), SceneError> {
         let period = 1.0 / self.drive.frequency;
-        c.positive("engine.dt", e.dt, "s")?;
         // Event location steps onto the drive's turning points and cuts
         // steps at every stick/slip switch, so its base step need only
         // sample the smooth stretches between them (the tripod at 140 Hz
@@ -445,6 +489,11 @@ impl Scene {
                 ),
             )?;
         }
+        Ok(())
+    }
+
+    fn validate_engine(&self, c: &Checker, e: &Engine) -> Result<(), SceneError> {
+        c.positive("engine.dt", e.dt, "s")?;
         c.count("engine.cycles", e.cycles, 2, 1_000_000)?;
         c.check(
             "engine.settle_time",

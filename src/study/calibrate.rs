@@ -294,7 +294,22 @@ fn jacobian(problem: &Problem, u: &[f64], step: f64) -> Result<DMatrix<f64>, Job
             let ra = problem.residuals(&a, Readings::Expected)?;
             let rb = problem.residuals(&b, Readings::Expected)?;
             let h = a[j] - b[j];
-            Ok(ra.iter().zip(&rb).map(|(x, y)| (x - y) / h).collect())
+            if ra.iter().chain(&rb).any(|r| !r.is_finite()) {
+                return Err(JobError::Engine(format!(
+                    "--fit {}: the model's residuals (model − measured)/σ are not finite near the fitted point: the model gave no finite reading there",
+                    problem.opts.fits[j].key
+                )));
+            }
+            let column: Vec<f64> = ra.iter().zip(&rb).map(|(x, y)| (x - y) / h).collect();
+            // A step that rounds away (u ± step == u) leaves no
+            // derivative: refuse it by name rather than hand NaN to the SVD.
+            if h <= 0.0 || column.iter().any(|d| !d.is_finite()) {
+                return Err(JobError::Engine(format!(
+                    "--jacobian-step {step:e}: the finite difference in --fit {} is not a number (the step moves the fitted value by {h:e} of its box); use a step of 1e-6 or more",
+                    problem.opts.fits[j].key
+                )));
+            }
+            Ok(column)
         })
         .collect::<Result<_, JobError>>()?;
     let m = columns.first().map_or(0, |c| c.len());
@@ -442,13 +457,20 @@ fn check_keys(exp: &Experiment, opts: &CalibrationOptions) -> Result<(), JobErro
     }
     let scene = load_scene(&exp.scene_path, &opts.sets)?;
     for f in &opts.fits {
-        scene.numeric_value(&f.key).map_err(|why| {
-            JobError::Engine(format!(
-                "--fit {}: {}: {why}; a fitted key must be a numeric key of the scene (e.g. friction.mu_k, imperfections.omega_scale[0])",
+        let why = match scene.numeric_value(&f.key) {
+            Err(why) => Some(why),
+            Ok(_) if scene.is_integer_key(&f.key) => {
+                Some("an integer key (a count, seed or bit depth) cannot be fitted".to_string())
+            }
+            Ok(_) => None,
+        };
+        if let Some(why) = why {
+            return Err(JobError::Engine(format!(
+                "--fit {}: {}: {why}; a fitted key must be a real-valued key of the scene (e.g. friction.mu_k, imperfections.omega_scale[0])",
                 f.key,
                 exp.scene_path.display()
-            ))
-        })?;
+            )));
+        }
     }
     Ok(())
 }

@@ -29,7 +29,7 @@
 
 use crate::experiment::{set_args, Candidate, Chain, Experiment, Quantity};
 use crate::job::JobError;
-use crate::scene::{load_scene, Scene};
+use crate::scene::{load_scene_rom, Scene, SceneError};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -97,8 +97,12 @@ pub struct CandidateReport {
     pub plausible_note: String,
     /// The chain the size was found through.
     pub chain: Chain,
-    /// The scan: (key value, explained quantity).
+    /// The scan: (key value, explained quantity), over the values the
+    /// scene check accepts.
     pub scan: Vec<(f64, f64)>,
+    /// Values of the range the scene check refused, each with the reason:
+    /// the size is searched over the rest.
+    pub refused: Vec<Refused>,
     /// At the size (or the range's end when not reached): the explained
     /// point through the candidate's chain.
     pub point: Reading,
@@ -112,6 +116,15 @@ pub struct CandidateReport {
     pub measure: String,
     /// Model evaluations spent.
     pub evaluations: usize,
+}
+
+/// A candidate's value that the scene check refused.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Refused {
+    /// The key value.
+    pub value: f64,
+    /// The scene check's message.
+    pub reason: String,
 }
 
 /// The whole explanation.
@@ -160,11 +173,14 @@ impl Setting<'_> {
             sets.extend(set_args(&c.set));
             sets.extend(c.keys.iter().map(|k| format!("{k}={v}")));
         }
-        let mut scene = load_scene(self.scene, &sets)?;
+        // Explain runs the reduced-order model only: the 3-D engine's
+        // step bounds do not apply (a stack's frequency scaled past
+        // 0.05/engine.dt is still a ROM the check accepts).
+        let mut scene = load_scene_rom(self.scene, &sets)?;
         if chain == Chain::Ideal {
             ideal_chain(&mut scene);
         }
-        scene.validate(self.scene)?;
+        scene.validate_rom(self.scene)?;
         let plan = crate::plan::Plan::resolve_steady(&scene, self.scene)?;
         let (metrics, measured) = crate::job::steady_measured(&plan)?;
         let run = measured.ok_or_else(|| {
@@ -313,13 +329,37 @@ fn size_candidate(
     let xs: Vec<f64> = (0..n)
         .map(|k| a + (b - a) * k as f64 / (n - 1) as f64)
         .collect();
+    let read = |x: f64| -> Result<Result<f64, Refused>, JobError> {
+        match s.read(i, Some((c, x)), c.chain) {
+            Ok(r) => Ok(Ok(r.value)),
+            Err(JobError::InvalidScene(e @ SceneError::Invalid { .. })) => Ok(Err(Refused {
+                value: x,
+                reason: e.to_string(),
+            })),
+            Err(e) => Err(named(e)),
+        }
+    };
     let values = xs
         .par_iter()
-        .map(|&x| s.read(i, Some((c, x)), c.chain).map(|r| r.value))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(named)?;
+        .map(|&x| read(x))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut evaluations = n;
-    let scan: Vec<(f64, f64)> = xs.iter().copied().zip(values.iter().copied()).collect();
+    let mut scan: Vec<(f64, f64)> = Vec::new();
+    let mut refused: Vec<Refused> = Vec::new();
+    for (&x, v) in xs.iter().zip(values) {
+        match v {
+            Ok(v) => scan.push((x, v)),
+            Err(r) => refused.push(r),
+        }
+    }
+    if scan.is_empty() {
+        return Err(JobError::Engine(format!(
+            "candidate \"{}\": the scene check refuses every value of its range [{a:e}, {b:e}]: {}",
+            c.name,
+            refused.first().map_or("", |r| r.reason.as_str())
+        )));
+    }
+    // Brackets between neighbours the check accepted.
     let bracket = scan
         .windows(2)
         .find(|w| (w[0].1 - target) * (w[1].1 - target) <= 0.0)
@@ -329,8 +369,16 @@ fn size_candidate(
         Some((mut lo, mut hi)) => {
             for _ in 0..opts.refine {
                 let mid = 0.5 * (lo.0 + hi.0);
-                let v = s.read(i, Some((c, mid)), c.chain).map_err(named)?.value;
                 evaluations += 1;
+                let v = match read(mid)? {
+                    Ok(v) => v,
+                    Err(r) => {
+                        // Refused inside an accepted bracket: stop
+                        // refining there.
+                        refused.push(r);
+                        break;
+                    }
+                };
                 if (lo.1 - target) * (v - target) <= 0.0 {
                     hi = (mid, v);
                 } else {
@@ -346,6 +394,8 @@ fn size_candidate(
             Some(lo.0 + w * (hi.0 - lo.0))
         }
     };
+    // Not reached: the point is read at the accepted end of the range.
+    let b = scan.last().map_or(b, |p| p.0);
     let at = size.unwrap_or(b);
     let ((point, lab), reference) = rayon::join(
         || {
@@ -374,6 +424,7 @@ fn size_candidate(
         plausible_note: c.plausible_note.clone(),
         chain: c.chain,
         scan,
+        refused,
         point,
         point_lab_chain: lab,
         reference,
@@ -502,6 +553,14 @@ fn markdown(x: &Explanation) -> String {
             c.plausible_note,
             c.measure
         );
+        if let Some(r) = c.refused.first() {
+            s += &format!(
+                "  - Refused by the scene check at {} of the scanned values (first {:e}): {}\n",
+                c.refused.len(),
+                r.value,
+                r.reason
+            );
+        }
     }
     s += &format!("\nWall time {:.0} s.\n", x.wall_time);
     s

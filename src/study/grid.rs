@@ -35,7 +35,15 @@ impl Axis {
         } else if spec.contains(':') {
             range(arg, spec)?
         } else {
-            spec.split(',')
+            let items: Vec<&str> = spec.split(',').collect();
+            if items.len() > MAX_POINTS {
+                return Err(spec_error(
+                    arg,
+                    format!("{} values: at most {MAX_POINTS}", items.len()),
+                ));
+            }
+            items
+                .into_iter()
                 .map(|v| number(arg, v))
                 .collect::<Result<Vec<f64>, _>>()?
         };
@@ -47,25 +55,41 @@ impl Axis {
 }
 
 fn number(arg: &str, text: &str) -> Result<f64, StudyError> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| spec_error(arg, format!("'{}' is not a number", text.trim())))?;
+    let v: f64 = text.trim().parse().map_err(|_| {
+        spec_error(
+            arg,
+            format!(
+                "'{}' is not a number",
+                crate::text::short_text(text.trim(), 40)
+            ),
+        )
+    })?;
     if !v.is_finite() {
         return Err(spec_error(
             arg,
-            format!("'{}' is not a finite number", text.trim()),
+            format!(
+                "'{}' is not a finite number",
+                crate::text::short_text(text.trim(), 40)
+            ),
         ));
     }
     Ok(v)
 }
 
+/// Most points of one sweep (and of one axis): every point's scene is
+/// loaded and checked before the first runs (~5 kB each), and a sweep of
+/// 10⁵ ROM points is already days of CPU.
+pub const MAX_POINTS: usize = 100_000;
+
 fn count(arg: &str, text: &str) -> Result<usize, StudyError> {
     match text.trim().parse::<usize>() {
-        Ok(n) if n >= 1 => Ok(n),
+        Ok(n) if (1..=MAX_POINTS).contains(&n) => Ok(n),
         _ => Err(spec_error(
             arg,
-            format!("count '{}' must be an integer ≥ 1", text.trim()),
+            format!(
+                "count '{}' must be an integer from 1 to {MAX_POINTS}",
+                crate::text::short_text(text.trim(), 40)
+            ),
         )),
     }
 }
@@ -115,6 +139,28 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// The grid of `axes`, refused when it has more than [`MAX_POINTS`]
+    /// points (checked before anything is allocated for them).
+    pub fn new(axes: Vec<Axis>) -> Result<Grid, StudyError> {
+        let points = axes
+            .iter()
+            .try_fold(1usize, |n, a| n.checked_mul(a.values.len()))
+            .filter(|&n| n <= MAX_POINTS);
+        match points {
+            Some(_) => Ok(Grid { axes }),
+            None => Err(StudyError::Spec {
+                arg: axes
+                    .iter()
+                    .map(|a| format!("--vary {}=({} values)", a.key, a.values.len()))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                message: format!(
+                    "the grid (the product of the axes' counts) may have at most {MAX_POINTS} points"
+                ),
+            }),
+        }
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.axes.iter().map(|a| a.values.len()).product()
@@ -143,8 +189,20 @@ impl Grid {
         self.axes
             .iter()
             .zip(self.point(i))
-            .map(|(a, v)| format!("{}={v}", a.key))
+            .map(|(a, v)| format!("{}={}", a.key, set_number(v)))
             .collect()
+    }
+}
+
+/// A value as `--set` writes it: Rust's shortest round-trip form, but a
+/// whole number of 1e16 or more in exponent form (`1e19`), which TOML
+/// reads as a float: written out in digits it would be an integer beyond
+/// TOML's 64-bit range.
+fn set_number(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() >= 1e16 {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 

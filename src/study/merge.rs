@@ -1,5 +1,6 @@
 //! Joining the outputs of `sweep --shard I/N` runs into one sweep.
 
+use super::grid::MAX_POINTS;
 use super::sweep::{finished_rows, header, write_plots, write_rows, SweepManifest};
 use super::{io_error, StudyError};
 use std::collections::BTreeMap;
@@ -26,8 +27,78 @@ fn output_error(path: &Path, message: impl Into<String>) -> StudyError {
 fn manifest(dir: &Path) -> Result<SweepManifest, StudyError> {
     let path = dir.join("sweep.json");
     let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-    serde_json::from_str(&text)
-        .map_err(|e| output_error(&path, format!("not a sweep manifest: {e}")))
+    let m: SweepManifest = serde_json::from_str(&text)
+        .map_err(|e| output_error(&path, format!("not a sweep manifest: {e}")))?;
+    if let Some([index, count]) = m.shard {
+        if index == 0 || count == 0 || index > count {
+            return Err(output_error(
+                &path,
+                format!("shard [{index}, {count}]: a shard is [I, N] with 1 ≤ I ≤ N"),
+            ));
+        }
+    }
+    let len = m
+        .axes
+        .iter()
+        .try_fold(1usize, |n, (_, v)| n.checked_mul(v.len()));
+    if m.axes.is_empty() || len != Some(m.points) || m.points > MAX_POINTS {
+        return Err(output_error(
+            &path,
+            format!(
+                "points = {}: the product of the axes' value counts ({}), at most {MAX_POINTS}",
+                m.points,
+                len.map_or("overflows".into(), |n| n.to_string())
+            ),
+        ));
+    }
+    if let Some((key, _)) = m
+        .axes
+        .iter()
+        .find(|(_, v)| v.iter().any(|x| !x.is_finite()))
+    {
+        return Err(output_error(
+            &path,
+            format!("axis {key}: every value a finite number"),
+        ));
+    }
+    Ok(m)
+}
+
+/// A shard row's result cells: each empty (no result) or a finite number;
+/// `3d_steady` empty, 0 or 1. A merged sweep holds nothing a sweep would
+/// not have written.
+fn check_cells(
+    csv: &Path,
+    header: &[String],
+    axes: usize,
+    row: &[String],
+) -> Result<(), StudyError> {
+    let results = axes + 1..header.len() - 1;
+    for k in results {
+        let cell = row[k].trim();
+        let ok = if header[k] == "3d_steady" {
+            matches!(cell, "" | "0" | "1")
+        } else {
+            cell.is_empty() || cell.parse::<f64>().is_ok_and(f64::is_finite)
+        };
+        if !ok {
+            return Err(output_error(
+                csv,
+                format!(
+                    "point {}, column {}: \"{}\" is not a result (empty or a finite number{})",
+                    row[0],
+                    header[k],
+                    crate::text::short_text(cell, 40),
+                    if header[k] == "3d_steady" {
+                        ": 0 or 1"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Merge the sweep directories `inputs` (each with `sweep.json` and
@@ -69,6 +140,7 @@ pub fn merge_sweeps(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, Stud
         shards_seen.push((index, count));
         let csv = dir.join("sweep.csv");
         for (i, r) in finished_rows(&csv, &header, &grid)? {
+            check_cells(&csv, &header, grid.axes.len(), &r)?;
             if i % count != index - 1 {
                 return Err(output_error(
                     &csv,
@@ -81,13 +153,18 @@ pub fn merge_sweeps(inputs: &[PathBuf], out: &Path) -> Result<MergeOutcome, Stud
     let missing: Vec<usize> = (0..grid.len()).filter(|i| !rows.contains_key(i)).collect();
     if !missing.is_empty() {
         let shown: Vec<String> = missing.iter().take(10).map(|i| i.to_string()).collect();
+        let csvs: Vec<String> = inputs
+            .iter()
+            .map(|d| d.join("sweep.csv").display().to_string())
+            .collect();
         return Err(output_error(
             out,
             format!(
-                "{} of {} points missing (first: {}); finish or resume the shards that hold them",
+                "{} of {} points missing (first: {}): no finished row for them in {}; finish or resume the shards that hold them",
                 missing.len(),
                 grid.len(),
-                shown.join(", ")
+                shown.join(", "),
+                csvs.join(", ")
             ),
         ));
     }

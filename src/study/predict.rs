@@ -8,7 +8,7 @@ use crate::experiment::{EngineKind, Experiment};
 use crate::job::lab::{predict_point, PointPrediction, Readings};
 use crate::job::JobError;
 use crate::plan::Plan;
-use crate::scene::{load_scene, Scene};
+use crate::scene::{load_scene, load_scene_rom, Scene};
 use std::path::Path;
 
 /// How a scene is changed before it runs (a model variant).
@@ -30,9 +30,17 @@ pub fn predict(
         .map(|i| {
             let mut all = exp.sets(i);
             all.extend(sets.iter().cloned());
-            let mut scene = load_scene(scene_path, &all)?;
+            // A ROM prediction never steps the 3-D engine: its step bounds
+            // are not checked there.
+            let mut scene = match engine {
+                EngineKind::Rom => load_scene_rom(scene_path, &all)?,
+                EngineKind::ThreeD => load_scene(scene_path, &all)?,
+            };
             edit(&mut scene);
-            scene.validate(scene_path)?;
+            match engine {
+                EngineKind::Rom => scene.validate_rom(scene_path)?,
+                EngineKind::ThreeD => scene.validate(scene_path)?,
+            }
             let plan = Plan::resolve_steady(&scene, scene_path)?;
             predict_point(exp, i, &plan, engine, readings)
         })

@@ -251,7 +251,7 @@ pub fn run_sweep(
                 .into(),
         });
     }
-    let grid = Grid { axes };
+    let grid = Grid::new(axes)?;
     // Every point of the shard must load before anything runs: a bad value
     // is an input error, not a row of errors.
     let scenes: Vec<(usize, Scene)> = (0..grid.len())
