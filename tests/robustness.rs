@@ -398,26 +398,14 @@ fn an_instrument_record_beyond_the_memory_budget_is_refused() {
     // The lab stage's chain: 32 periods of 500 Hz. At 1.5e8 Hz that is
     // 9.6e6 samples (accepted), at 1.6e8 Hz 1.02e7 (refused, ~63 bytes a
     // sample through the chain).
-    let dir = tempfile::tempdir().unwrap();
-    let o = piezostep(&[
-        "rom",
-        &at("scenes/lab/stage.toml"),
-        "--set",
-        "instrument.adc.rate=1.6e8",
-        "--no-rrd",
-        "--quiet",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    refused(
-        &o,
-        2,
-        &[
-            "stage.toml",
-            "instrument.adc.rate = 160000000",
-            "at most 1e7 samples",
-        ],
-    );
+    let err = rom_refusal("scenes/lab/stage.toml", &["instrument.adc.rate=1.6e8"]);
+    for n in [
+        "stage.toml",
+        "instrument.adc.rate = 160000000",
+        "at most 1e7 samples",
+    ] {
+        assert!(err.contains(n), "no {n:?} in {err}");
+    }
 }
 
 // 7. Names from files are names ---------------------------------------------
@@ -500,27 +488,18 @@ fn a_sweep_value_beyond_i64_reaches_the_scene_as_a_float() {
 
 #[test]
 fn an_integer_beyond_toml_is_refused_as_a_number_not_taken_for_a_string() {
-    let dir = tempfile::tempdir().unwrap();
-    let o = piezostep(&[
-        "rom",
-        &at("scenes/lab/stage.toml"),
-        "--set",
-        "instrument.seed=18446744073709551615",
-        "--no-rrd",
-        "--quiet",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]);
-    let err = refused(
-        &o,
-        2,
-        &[
-            "stage.toml",
-            "instrument.seed",
-            "18446744073709551615",
-            "9223372036854775807",
-        ],
+    let err = rom_refusal(
+        "scenes/lab/stage.toml",
+        &["instrument.seed=18446744073709551615"],
     );
+    for n in [
+        "stage.toml",
+        "instrument.seed",
+        "18446744073709551615",
+        "9223372036854775807",
+    ] {
+        assert!(err.contains(n), "no {n:?} in {err}");
+    }
     assert!(!err.contains("string"), "{err}");
 }
 

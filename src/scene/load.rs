@@ -206,18 +206,7 @@ pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneEr
         node = match element_key(part) {
             // `a.list[i].b=v`: into element `i` of an array of tables the
             // scene has (e.g. instrument.filters[0].order).
-            Some((name, i)) => {
-                let array = table
-                    .get_mut(name)
-                    .and_then(Value::as_array_mut)
-                    .ok_or_else(|| not_an_array(path, key))?;
-                let len = array.len();
-                array.get_mut(i).ok_or_else(|| SceneError::Schema {
-                    path: path.to_path_buf(),
-                    key: key.to_string(),
-                    message: format!("index {i} is outside the array (length {len})"),
-                })?
-            }
+            Some((name, i)) => element(table, name, i, path, key)?,
             None => table
                 .entry(part.to_string())
                 .or_insert_with(|| Value::Table(Default::default())),
@@ -227,19 +216,7 @@ pub fn apply_set(tree: &mut Value, arg: &str, path: &Path) -> Result<(), SceneEr
     let last = parts[parts.len() - 1];
     match element_key(last) {
         // `name[i]=v`: one element of an array the scene already has.
-        Some((name, i)) => {
-            let array = table
-                .get_mut(name)
-                .and_then(Value::as_array_mut)
-                .ok_or_else(|| not_an_array(path, key))?;
-            let len = array.len();
-            let slot = array.get_mut(i).ok_or_else(|| SceneError::Schema {
-                path: path.to_path_buf(),
-                key: key.to_string(),
-                message: format!("index {i} is outside the array (length {len})"),
-            })?;
-            *slot = value;
-        }
+        Some((name, i)) => *element(table, name, i, path, key)? = value,
         None => {
             table.insert(last.to_string(), value);
         }
@@ -291,6 +268,27 @@ fn fill_default_array(tree: &mut Value, arg: &str, path: &Path) -> bool {
 }
 
 /// `name[i]` → (`name`, i).
+/// Element `i` of the array `name` in `table` (`key` is the whole `--set`
+/// key, for the message).
+fn element<'a>(
+    table: &'a mut toml::Table,
+    name: &str,
+    i: usize,
+    path: &Path,
+    key: &str,
+) -> Result<&'a mut Value, SceneError> {
+    let array = table
+        .get_mut(name)
+        .and_then(Value::as_array_mut)
+        .ok_or_else(|| not_an_array(path, key))?;
+    let len = array.len();
+    array.get_mut(i).ok_or_else(|| SceneError::Schema {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        message: format!("index {i} is outside the array (length {len})"),
+    })
+}
+
 /// `-123`, `+4_000`: an integer as TOML writes one, whatever its size.
 fn is_integer_literal(raw: &str) -> bool {
     let digits = raw.strip_prefix(['+', '-']).unwrap_or(raw);
