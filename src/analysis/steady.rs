@@ -350,9 +350,6 @@ fn run_until_steady(
         let next = (done + CHUNK).min(max_cycles);
         let t0 = done as f64 * period;
         let v0 = tr.state(t0).v;
-        // The piece may keep what the run so far leaves of the budget.
-        let room = crate::rom::trajectory::MAX_SEGMENTS.saturating_sub(tr.segments.len());
-        let more = device.simulate_within(t0, next as f64 * period, v0, Some(&tr), room)?;
         if approach == Approach::Shooting && found.is_none() {
             // Only the last cycle is compared with what comes next; the
             // last half of the allowed cycles are kept for the orbit an
@@ -366,6 +363,10 @@ fn run_until_steady(
                 keep_from(&mut tr, t0 - keep as f64 * period);
             }
         }
+        // The piece may keep what the run so far leaves of the budget
+        // (the run still holds t0, where the piece starts).
+        let room = crate::rom::trajectory::MAX_SEGMENTS.saturating_sub(tr.segments.len());
+        let more = device.simulate_within(t0, next as f64 * period, v0, Some(&tr), room)?;
         tr.append(more);
         done = next;
     }

@@ -361,14 +361,16 @@ fn run_3d_with_progress(
 
 /// A job's failure on the file `file` (an experiment): the message names it.
 fn in_file(file: &std::path::Path) -> impl Fn(crate::job::JobError) -> Failure + '_ {
-    move |e| {
-        let mut f = Failure::from(e);
-        let name = file.display().to_string();
-        if !f.message.contains(&name) {
-            f.message = format!("{name}: {}", f.message);
-        }
-        f
+    move |e| naming(file, Failure::from(e))
+}
+
+/// `f` with its message prefixed by `file` unless it names it already.
+fn naming(file: &std::path::Path, mut f: Failure) -> Failure {
+    let name = file.display().to_string();
+    if !f.message.contains(&name) {
+        f.message = format!("{name}: {}", f.message);
     }
+    f
 }
 
 /// A job's failure on the scene at `scene`: the message names the file,
@@ -382,11 +384,7 @@ fn job_failure<'a>(
     move |e| {
         let release =
             plan.release.is_some() && matches!(e, JobError::Poincare(_) | JobError::Integration(_));
-        let mut f = Failure::from(e);
-        let name = scene.display().to_string();
-        if !f.message.contains(&name) {
-            f.message = format!("{name}: {}", f.message);
-        }
+        let mut f = naming(scene, Failure::from(e));
         if release {
             f.message += " — this is a release scene ([release]: its experiment releases the device \
                           undriven on its tilted track); `rom`, `poincare` and `run` analyse the driven steady state, \

@@ -57,22 +57,21 @@ pub enum SceneError {
 
 /// Read, override and validate the scene at `path`.
 pub fn load_scene(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+    parse_scene(&read_scene(path)?, path, sets)
+}
+
+fn read_scene(path: &Path) -> Result<String, SceneError> {
+    std::fs::read_to_string(path).map_err(|source| SceneError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    parse_scene(&text, path, sets)
+    })
 }
 
 /// [`load_scene`] with the checks of a scene that only the reduced-order
 /// model runs ([`Scene::validate_rom`]: the 3-D engine's step bounds left
 /// out).
 pub fn load_scene_rom(path: &Path, sets: &[String]) -> Result<Scene, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let scene = parse_unvalidated(&text, path, sets)?;
+    let scene = parse_unvalidated(&read_scene(path)?, path, sets)?;
     scene.validate_rom(path)?;
     Ok(scene)
 }
