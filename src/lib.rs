@@ -23,6 +23,9 @@
 //! - [`study`]: parameter sweeps (parallel, resumable, sharded) and merging;
 //! - [`text`]: numbers and names as messages show and check them.
 
+// Every public item is documented (CI: clippy with -D warnings).
+#![warn(missing_docs)]
+
 pub mod analysis;
 pub mod cli;
 pub mod engine;

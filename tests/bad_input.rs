@@ -479,7 +479,7 @@ fn calibrate_on(exp: &Path, extra: &[&str], out: &Path) -> Output {
         "--out",
         out.to_str().unwrap(),
     ];
-    if !extra.iter().any(|a| *a == "--fit") {
+    if !extra.contains(&"--fit") {
         args.extend(["--fit", "friction.mu_k=0.3:0.5"]);
     }
     args.extend(extra);

@@ -663,19 +663,23 @@ pub fn write_calibration(
     dir: &Path,
     rerun_3d: Option<&[(String, f64, f64)]>,
 ) -> Result<Vec<PathBuf>, JobError> {
-    let io = |e: std::io::Error| JobError::Engine(format!("{}: {e}", dir.display()));
-    std::fs::create_dir_all(dir).map_err(io)?;
+    // A failed write names the file (or directory) it could not write.
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e: std::io::Error| JobError::Engine(format!("cannot write {}: {e}", path.display()))
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
     let json = dir.join("calibration.json");
     let value = serde_json::json!({ "calibration": cal, "rerun_3d": rerun_3d.map(|r| r.iter().map(|(l, rom, d3)| serde_json::json!({"label": l, "rom": rom, "3d": d3, "relative_difference": (d3 - rom) / rom.abs().max(f64::MIN_POSITIVE)})).collect::<Vec<_>>()) });
     std::fs::write(
         &json,
         serde_json::to_string_pretty(&value).expect("serializes"),
     )
-    .map_err(io)?;
+    .map_err(io(&json))?;
     let scene = dir.join("calibrated.toml");
-    std::fs::write(&scene, calibrated_scene(exp, cal, dir)?).map_err(io)?;
+    std::fs::write(&scene, calibrated_scene(exp, cal, dir)?).map_err(io(&scene))?;
     let md = dir.join("calibration.md");
-    std::fs::write(&md, markdown(exp, cal, rerun_3d)).map_err(io)?;
+    std::fs::write(&md, markdown(exp, cal, rerun_3d)).map_err(io(&md))?;
     let data: Vec<(f64, f64)> = cal
         .residuals
         .iter()

@@ -436,12 +436,17 @@ fn size_candidate(
 
 /// Write `explain.json`, `explain.md` and the scans' figure into `dir`.
 pub fn write_explanation(x: &Explanation, dir: &Path) -> Result<Vec<PathBuf>, JobError> {
-    let io = |e: std::io::Error| JobError::Engine(format!("{}: {e}", dir.display()));
-    std::fs::create_dir_all(dir).map_err(io)?;
+    // A failed write names the file (or directory) it could not write.
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e: std::io::Error| JobError::Engine(format!("cannot write {}: {e}", path.display()))
+    };
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
     let json = dir.join("explain.json");
-    std::fs::write(&json, serde_json::to_string_pretty(x).expect("serializes")).map_err(io)?;
+    std::fs::write(&json, serde_json::to_string_pretty(x).expect("serializes"))
+        .map_err(io(&json))?;
     let md = dir.join("explain.md");
-    std::fs::write(&md, markdown(x)).map_err(io)?;
+    std::fs::write(&md, markdown(x)).map_err(io(&md))?;
     let mut out = vec![json, md];
     out.extend(figure(x, dir).map_err(|e| JobError::Engine(e.to_string()))?);
     Ok(out)
