@@ -391,6 +391,41 @@ fn a_friction_law_too_stiff_for_the_memory_budget_is_refused_by_its_keys() {
     }
 }
 
+#[test]
+fn a_3d_run_beyond_the_memory_budget_is_refused_before_it_starts() {
+    // The tripod at 100 Hz with a 1e-4 s base step: 100 steps a cycle,
+    // each kept (~150 bytes) and logged as a frame (log_every = 1). A
+    // million cycles (the count's own ceiling) is 1e8 steps; 50 000
+    // cycles 5e6 steps, over MAX_ENGINE_STEPS = 4e6; 6000 cycles are
+    // 6e5 frames, over MAX_ENGINE_FRAMES = 5e5 unless decimated.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |sets: &[&str]| {
+        let tripod = at("scenes/tripod.toml");
+        let mut args = vec!["run", tripod.as_str()];
+        for s in sets {
+            args.extend(["--set", s]);
+        }
+        args.extend(["--no-rrd", "--quiet", "--out", dir.path().to_str().unwrap()]);
+        piezostep(&args)
+    };
+    for cycles in ["engine.cycles=1000000", "engine.cycles=50000"] {
+        refused(
+            &run(&[cycles]),
+            2,
+            &["tripod.toml", "engine.cycles", "at most 4e6 engine steps"],
+        );
+    }
+    refused(
+        &run(&["engine.cycles=6000"]),
+        2,
+        &[
+            "tripod.toml",
+            "engine.log_every = 1",
+            "at most 5e5 logged frames",
+        ],
+    );
+}
+
 // 6. Instrument records ------------------------------------------------------
 
 #[test]

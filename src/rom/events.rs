@@ -52,8 +52,9 @@ pub enum IntegrationError {
     #[error(
         "the run needs more than {limit} integration steps in memory (the memory budget, ≈ {mb} MB) by t = {time:.4} s: \
          the friction law's stiffness and damping (friction.sigma0, friction.sigma1, friction.sigma2), its velocities \
-         (friction.stribeck_velocity, friction.stick_velocity), simulation.bristle_tolerance or simulation.max_cycles ask for \
-         more steps than a run from rest may keep; soften them (docs/commands.md, memory budget)"
+         (friction.stribeck_velocity, friction.stick_velocity), simulation.bristle_tolerance, simulation.max_cycles or, for a \
+         3-D run's reduced-order comparison, engine.cycles ask for more steps than a run may keep; soften them \
+         (docs/commands.md, memory budget)"
     )]
     Budget {
         /// Time reached, s.

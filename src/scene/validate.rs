@@ -13,6 +13,14 @@ use std::path::Path;
 /// error near 1.5 % and both shipped voltage scenes (0.015 and 0.039).
 pub const TIP_MODE_STEP: f64 = 0.05;
 
+/// Most base steps one 3-D run may keep (its per-step logs, ~150 bytes a
+/// step: ≈ 0.6 GB). The shipped scenes take 3 × 10³ (tripod) to
+/// 4 × 10⁵ (a fixed 1e-6 s stage) steps.
+pub const MAX_ENGINE_STEPS: usize = 4_000_000;
+/// Most logged frames (contacts and body poses, ≲ 1 kB each) of one 3-D
+/// run: steps / engine.log_every.
+pub const MAX_ENGINE_FRAMES: usize = 500_000;
+
 /// Largest positive quantity a scene may hold in SI units: far beyond any
 /// stepper (a 1e12 kg stage, a 1e12 rad/s mode), small enough that the
 /// products the models form of several of them stay finite (1e308 kg made
@@ -477,6 +485,30 @@ impl Scene {
                 ),
             )?;
         }
+        // The run keeps every base step (`EngineRun::records` and its
+        // per-step stick and velocity logs, ~150 bytes a step) and a frame
+        // of contacts and body poses every engine.log_every steps (≲ 1 kB):
+        // both counts are known here, so the memory budget is checked
+        // before the engine starts.
+        let steps = e.cycles as f64 * period / e.dt;
+        c.check(
+            "engine.cycles",
+            e.cycles as f64,
+            steps <= MAX_ENGINE_STEPS as f64,
+            &format!(
+                "at most {MAX_ENGINE_STEPS:e} engine steps in a run (engine.cycles × T / engine.dt = {steps:.3e} with engine.dt = {} s; the memory budget)",
+                crate::text::short_number(e.dt)
+            ),
+        )?;
+        let frames = steps / e.log_every.max(1) as f64;
+        c.check(
+            "engine.log_every",
+            e.log_every as f64,
+            frames <= MAX_ENGINE_FRAMES as f64,
+            &format!(
+                "a decimation that keeps at most {MAX_ENGINE_FRAMES:e} logged frames ({steps:.3e} steps / engine.log_every = {frames:.3e}; the memory budget)"
+            ),
+        )?;
         if let Some(min_dt) = e.min_dt {
             c.check(
                 "engine.min_dt",
