@@ -142,6 +142,18 @@ impl Waveform {
         self.phase
     }
 
+    /// The piece an integration at `t` (s) continues in: the one that
+    /// contains `t` plus a look-ahead, so that a time that rounds to just
+    /// before a join moves into the next piece. The look-ahead is 1e-12 of
+    /// the period, or four ulps of `t` where those are larger: 1e-12 T
+    /// alone is lost in the addition once half an ulp of `t` exceeds it
+    /// (from t = 128 s at T = 10 ms the exact integrator stalled at the
+    /// first join).
+    pub fn piece_after(&self, t: f64) -> Piece {
+        let ahead = (1e-12 * self.period()).max(4.0 * f64::EPSILON * t.abs());
+        self.piece(t + ahead)
+    }
+
     /// The polynomial piece that contains `t` (s).
     pub fn piece(&self, t: f64) -> Piece {
         let period = self.period();

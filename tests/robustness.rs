@@ -700,6 +700,42 @@ fn rom_on_a_release_scene_says_what_the_scene_is() {
 }
 
 #[test]
+fn a_run_from_rest_passes_128_s_without_stalling() {
+    // The trial's "integration stalled at t = 128.01 s" had a cause below
+    // its message: the exact integrator looks up the drive's next piece
+    // 1e-12 T ahead of t, and from t = 128 s (at T = 10 ms) half an ulp of
+    // t exceeds that offset, so t + 1e-14 == t and the run stalled at the
+    // first join. A kinematic tripod run of 13 000 cycles (130 s, one
+    // piece: the exact integrator runs its whole span) now completes, and
+    // its steady cycle is the default run's to 1e-12 (it is found at the
+    // same cycle; the steady state is periodic).
+    let steady = |cycles: &str| -> f64 {
+        let dir = tempfile::tempdir().unwrap();
+        let sets = format!("simulation.max_cycles={cycles}");
+        let r = json(&piezostep(&[
+            "rom",
+            &at("scenes/tripod.toml"),
+            "--set",
+            &sets,
+            "--set",
+            "analysis.sensitivity_keys=[]",
+            "--no-rrd",
+            "--quiet",
+            "--json",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ]));
+        assert_eq!(r["steady_converged"], true);
+        r["mean_velocity"].as_f64().unwrap()
+    };
+    let (short, long) = (steady("200"), steady("13000"));
+    assert!(
+        (short - long).abs() <= 1e-12 * short.abs(),
+        "{short} vs {long}"
+    );
+}
+
+#[test]
 fn an_experiment_repeating_a_point_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let exp = tripod_experiment(dir.path(), "repeated", 30);

@@ -95,9 +95,7 @@ struct LocalTip {
 
 fn local_tip(sys: &FrictionSystem, i: usize, t: f64) -> LocalTip {
     let tip = &sys.contacts[i].tip;
-    // Look up the piece slightly ahead so that a time that rounds to just
-    // before a join still advances into the next piece.
-    let piece = tip.piece(t + 1e-12 * tip.period());
+    let piece = tip.piece_after(t);
     let position = piece.position.shifted(t - piece.start);
     let velocity = position.derivative();
     LocalTip {
@@ -300,7 +298,7 @@ impl<'a> Run<'a> {
         if first <= h {
             let zero: Vec<usize> = hits
                 .iter()
-                .filter(|(x, _)| *x <= first + self.time_tol)
+                .filter(|(x, _)| *x <= first + self.time_tol.max(4.0 * f64::EPSILON * self.t.abs()))
                 .map(|&(_, i)| i)
                 .collect();
             // The body meets the tip exactly: take the tip's velocity.

@@ -161,7 +161,7 @@ pub fn time_fraction_above(tip: &Waveform, level: f64) -> f64 {
     let mut t = 0.0;
     let mut above = 0.0;
     while t < period {
-        let piece = tip.piece(t + 1e-12 * period);
+        let piece = tip.piece_after(t);
         let end = piece.end.min(period);
         let vel = piece.position.derivative();
         let (a, b) = (t - piece.start, end - piece.start);

@@ -314,7 +314,7 @@ impl Trajectory {
                     let tip = &self.system.contacts[*lead].tip;
                     let mut t = s0;
                     while t < s1 {
-                        let piece = tip.piece(t + 1e-12 * tip.period());
+                        let piece = tip.piece_after(t);
                         let end = piece.end.min(s1);
                         if end <= t {
                             break;
