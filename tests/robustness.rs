@@ -398,16 +398,7 @@ fn a_3d_run_beyond_the_memory_budget_is_refused_before_it_starts() {
     // million cycles (the count's own ceiling) is 1e8 steps; 50 000
     // cycles 5e6 steps, over MAX_ENGINE_STEPS = 4e6; 6000 cycles are
     // 6e5 frames, over MAX_ENGINE_FRAMES = 5e5 unless decimated.
-    let dir = tempfile::tempdir().unwrap();
-    let run = |sets: &[&str]| {
-        let tripod = at("scenes/tripod.toml");
-        let mut args = vec!["run", tripod.as_str()];
-        for s in sets {
-            args.extend(["--set", s]);
-        }
-        args.extend(["--no-rrd", "--quiet", "--out", dir.path().to_str().unwrap()]);
-        piezostep(&args)
-    };
+    let run = |sets: &[&str]| on_scene("run", "scenes/tripod.toml", sets, &[]);
     for cycles in ["engine.cycles=1000000", "engine.cycles=50000"] {
         refused(
             &run(&[cycles]),
@@ -557,17 +548,29 @@ fn a_write_to_a_missing_directory_names_the_path_and_exits_1() {
     refused(&o, 1, &[missing.to_str().unwrap()]);
 }
 
-/// `rom` on `scene` with `sets`: its refusal message.
-fn rom_refusal(scene: &str, sets: &[&str]) -> String {
+/// `piezostep CMD SCENE --set …` (each of `sets`), no recording, quiet,
+/// with `extra` flags, its outputs in a scratch directory.
+fn on_scene(cmd: &str, scene: &str, sets: &[&str], extra: &[&str]) -> Output {
     let dir = tempfile::tempdir().unwrap();
     let scene = at(scene);
-    let mut args = vec!["rom", scene.as_str()];
+    let mut args = vec![cmd, scene.as_str()];
     for s in sets {
         args.extend(["--set", s]);
     }
-    args.extend(["--no-rrd", "--quiet", "--out", dir.path().to_str().unwrap()]);
-    let o = piezostep(&args);
-    refused(&o, 2, &[])
+    args.extend(["--no-rrd", "--quiet"]);
+    args.extend(extra);
+    args.extend(["--out", dir.path().to_str().unwrap()]);
+    piezostep(&args)
+}
+
+/// `rom` on `scene` with `sets`: its refusal message (exit 2).
+fn rom_refusal(scene: &str, sets: &[&str]) -> String {
+    refused(&on_scene("rom", scene, sets, &[]), 2, &[])
+}
+
+/// `rom --json` on `scene` with `sets`: its summary.
+fn rom_json(scene: &str, sets: &[&str]) -> serde_json::Value {
+    json(&on_scene("rom", scene, sets, &["--json"]))
 }
 
 #[test]
@@ -710,21 +713,11 @@ fn a_run_from_rest_passes_128_s_without_stalling() {
     // its steady cycle is the default run's to 1e-12 (it is found at the
     // same cycle; the steady state is periodic).
     let steady = |cycles: &str| -> f64 {
-        let dir = tempfile::tempdir().unwrap();
         let sets = format!("simulation.max_cycles={cycles}");
-        let r = json(&piezostep(&[
-            "rom",
-            &at("scenes/tripod.toml"),
-            "--set",
-            &sets,
-            "--set",
-            "analysis.sensitivity_keys=[]",
-            "--no-rrd",
-            "--quiet",
-            "--json",
-            "--out",
-            dir.path().to_str().unwrap(),
-        ]));
+        let r = rom_json(
+            "scenes/tripod.toml",
+            &[&sets, "analysis.sensitivity_keys=[]"],
+        );
         assert_eq!(r["steady_converged"], true);
         r["mean_velocity"].as_f64().unwrap()
     };
@@ -748,25 +741,16 @@ fn an_experiment_repeating_a_point_is_refused() {
 /// `rom --json` of the voltage tripod at 200 µm with μ_k 0.464 (the lab
 /// tripod's calibrated friction) and `max_cycles`.
 fn orbit_run(max_cycles: usize) -> serde_json::Value {
-    let dir = tempfile::tempdir().unwrap();
     let cycles = format!("simulation.max_cycles={max_cycles}");
-    json(&piezostep(&[
-        "rom",
-        &at("scenes/tripod_voltage.toml"),
-        "--set",
-        "drive.amplitude=200e-6",
-        "--set",
-        "friction.mu_k=0.464",
-        "--set",
-        &cycles,
-        "--set",
-        "analysis.sensitivity_keys=[]",
-        "--no-rrd",
-        "--quiet",
-        "--json",
-        "--out",
-        dir.path().to_str().unwrap(),
-    ]))
+    rom_json(
+        "scenes/tripod_voltage.toml",
+        &[
+            "drive.amplitude=200e-6",
+            "friction.mu_k=0.464",
+            &cycles,
+            "analysis.sensitivity_keys=[]",
+        ],
+    )
 }
 
 #[test]
