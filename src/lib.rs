@@ -18,6 +18,8 @@
 //!   and as built, drive, inputs, engine setup, analysis settings);
 //! - [`model`]: URDF → checked device description (urdf-rs);
 //! - [`engine`]: the Rapier world, contact hooks, stick/slip, step loop;
+//! - [`control`]: closed-loop control over the physics (controllers, the
+//!   sensor chain in the loop, the closed loop's step map);
 //! - [`job`]: the reduced-order and 3-D jobs and their comparison;
 //! - [`record`]: CSV and JSON output, Rerun recordings;
 //! - [`study`]: parameter sweeps (parallel, resumable, sharded) and merging;
@@ -28,6 +30,7 @@
 
 pub mod analysis;
 pub mod cli;
+pub mod control;
 pub mod engine;
 pub mod experiment;
 pub mod instrument;

@@ -107,6 +107,18 @@ impl Waveform {
         self
     }
 
+    /// The same waveform with its stroke scaled by `k` (a negative `k`
+    /// also reverses it): the drive a controller commands
+    /// ([`crate::control`]).
+    pub fn scaled(mut self, k: f64) -> Self {
+        self.amplitude *= k.abs();
+        if k < 0.0 {
+            self.direction = -self.direction;
+        }
+        self.strokes = self.strokes.map(|p| p.scaled(k));
+        self
+    }
+
     /// The same waveform advanced by `phase` periods: `y₂(t) = y₁(t + φT)`.
     pub fn with_phase(mut self, phase: f64) -> Self {
         self.phase = phase.rem_euclid(1.0);

@@ -5,6 +5,7 @@
 mod calibrate;
 mod compare;
 mod continuation;
+mod control;
 mod explain;
 mod feedforward;
 mod inspect;
@@ -178,6 +179,11 @@ pub enum Command {
     /// doublings, tori and the non-smooth (stick/event) bifurcations; CSV,
     /// JSON, a bifurcation diagram and a `.rrd`.
     Continue(continuation::ContinueArgs),
+    /// Close the loop: hold a mean velocity by the drive amplitude (the
+    /// nominal plant's inverse v̄ map plus PI on the measured velocity),
+    /// the scene's sensor chain in the loop; the loop's step-map stability
+    /// and the open-loop comparison (OUT/control/control.{json,csv,png}).
+    Control(control::ControlArgs),
     /// Join the output directories of sweep shards into one sweep.
     Merge {
         /// Shard output directories (each with sweep.json and sweep.csv).
@@ -325,6 +331,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Explain(args) => explain::run(&args),
         Command::Select(args) => select::run(&args),
         Command::Continue(args) => continuation::run(&args),
+        Command::Control(args) => control::run(&args),
     }
 }
 

@@ -111,14 +111,66 @@ impl Butterworth {
 /// (the sections have unit DC gain).
 fn run_section(s: &Section, x: &mut [f64]) {
     let Some(&x0) = x.first() else { return };
-    // Steady state with input and output x0: z1 = x0 − b0 x0, z2 = b2 x0 − a2 x0.
-    let mut z2 = (s.b[2] - s.a[1]) * x0;
-    let mut z1 = (1.0 - s.b[0]) * x0;
+    let mut state = SectionState::steady(s, x0);
     for v in x.iter_mut() {
-        let input = *v;
-        let out = s.b[0] * input + z1;
-        z1 = s.b[1] * input - s.a[0] * out + z2;
-        z2 = s.b[2] * input - s.a[1] * out;
-        *v = out;
+        *v = state.step(s, *v);
+    }
+}
+
+/// The two delays of one section in direct form II transposed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SectionState {
+    z1: f64,
+    z2: f64,
+}
+
+impl SectionState {
+    /// The state with input and output held at `x0`: `z1 = x0 − b0 x0`,
+    /// `z2 = b2 x0 − a2 x0` (unit DC gain).
+    fn steady(s: &Section, x0: f64) -> Self {
+        SectionState {
+            z1: (1.0 - s.b[0]) * x0,
+            z2: (s.b[2] - s.a[1]) * x0,
+        }
+    }
+
+    /// One sample in, one out.
+    fn step(&mut self, s: &Section, input: f64) -> f64 {
+        let out = s.b[0] * input + self.z1;
+        self.z1 = s.b[1] * input - s.a[0] * out + self.z2;
+        self.z2 = s.b[2] * input - s.a[1] * out;
+        out
+    }
+}
+
+/// A [`Butterworth`] filter applied one sample at a time (a controller's
+/// sensor chain), starting, like [`Butterworth::causal`], from the steady
+/// state of its first sample: the same numbers as `causal` on the whole
+/// series.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StreamingFilter {
+    sections: Vec<Section>,
+    states: Option<Vec<SectionState>>,
+}
+
+impl StreamingFilter {
+    /// A stream through `filter`.
+    pub fn new(filter: &Butterworth) -> Self {
+        StreamingFilter {
+            sections: filter.sections.clone(),
+            states: None,
+        }
+    }
+
+    /// Filter the next sample.
+    pub fn push(&mut self, x: f64) -> f64 {
+        let sections = &self.sections;
+        let states = self
+            .states
+            .get_or_insert_with(|| sections.iter().map(|s| SectionState::steady(s, x)).collect());
+        sections
+            .iter()
+            .zip(states.iter_mut())
+            .fold(x, |v, (s, z)| z.step(s, v))
     }
 }

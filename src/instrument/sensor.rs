@@ -139,23 +139,50 @@ pub fn read(
     reference: f64,
     seed: u64,
 ) -> (Vec<f64>, Vec<bool>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let noise = Normal::new(0.0, sensor.noise.max(0.0)).expect("checked: finite noise ≥ 0");
-    let start = sensor.start_position();
-    let volts_per_m = sensor.gain * sensor.amplifier;
-    y.iter()
-        .map(|&yk| {
-            let mut x = yk - reference + start;
-            if sensor.noise > 0.0 {
-                x += noise.sample(&mut rng);
-            }
-            let mut saturated = false;
-            if let Some([lo, hi]) = sensor.range {
-                saturated = x < lo || x > hi;
-                x = x.clamp(lo, hi);
-            }
-            let (v, clipped) = adc.quantise(x * volts_per_m);
-            (v / volts_per_m - start + reference, saturated || clipped)
-        })
-        .unzip()
+    let mut reader = Reader::new(sensor, adc, reference, seed);
+    y.iter().map(|&yk| reader.read(yk)).unzip()
+}
+
+/// The chain of [`read`] one sample at a time (a controller's sensor):
+/// the same readings, in the same order, from the same seed.
+#[derive(Clone, Debug)]
+pub struct Reader {
+    sensor: Sensor,
+    adc: Adc,
+    reference: f64,
+    rng: ChaCha8Rng,
+    noise: Normal<f64>,
+}
+
+impl Reader {
+    /// A reader of `sensor` and `adc` whose record starts at the true
+    /// position `reference`, m, its noise seeded with `seed`.
+    pub fn new(sensor: &Sensor, adc: &Adc, reference: f64, seed: u64) -> Self {
+        Reader {
+            sensor: sensor.clone(),
+            adc: adc.clone(),
+            reference,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            noise: Normal::new(0.0, sensor.noise.max(0.0)).expect("checked: finite noise ≥ 0"),
+        }
+    }
+
+    /// Read the true position `y`, m: the reading on the true position's
+    /// axis, m, and whether the sensor saturated or the ADC clipped.
+    pub fn read(&mut self, y: f64) -> (f64, bool) {
+        let sensor = &self.sensor;
+        let start = sensor.start_position();
+        let volts_per_m = sensor.gain * sensor.amplifier;
+        let mut x = y - self.reference + start;
+        if sensor.noise > 0.0 {
+            x += self.noise.sample(&mut self.rng);
+        }
+        let mut saturated = false;
+        if let Some([lo, hi]) = sensor.range {
+            saturated = x < lo || x > hi;
+            x = x.clamp(lo, hi);
+        }
+        let (v, clipped) = self.adc.quantise(x * volts_per_m);
+        (v / volts_per_m - start + self.reference, saturated || clipped)
+    }
 }

@@ -3,6 +3,7 @@
 //! (plan → device → steady state → analysis, `piezostep rom` and
 //! `poincare`); [`engine`] holds the 3-D job (`piezostep run`).
 
+pub mod control;
 pub mod engine;
 pub mod ensemble;
 pub mod lab;
@@ -58,6 +59,10 @@ pub enum JobError {
     /// The scene does not describe a 3-D run.
     #[error("{0}")]
     Engine(String),
+    /// A closed loop failed while running (the controller's command, the
+    /// plant's cycle).
+    #[error("closed loop: {0}")]
+    Control(String),
 }
 
 /// Build the reduced-order device of `plant`. Voltage-driven tips play

@@ -75,6 +75,8 @@ pub struct Plan {
     pub release: Option<ReleasePlan>,
     /// Repeated runs with seeded starts and scatter (`[ensemble]`).
     pub ensemble: Option<EnsemblePlan>,
+    /// Closed-loop control settings (`[control]`, defaults without one).
+    pub control: crate::control::spec::ControlSpec,
 }
 
 impl Plan {
@@ -107,6 +109,7 @@ impl Plan {
             scan: settings::scan(scene),
             release: settings::release(scene),
             ensemble: ensemble::resolve(scene, path)?,
+            control: scene.control.clone().unwrap_or_default(),
         })
     }
 

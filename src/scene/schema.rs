@@ -69,6 +69,10 @@ pub struct Scene {
     /// `calibrate` then predict the ensemble's mean and σ.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ensemble: Option<Ensemble>,
+    /// Closed-loop control (`piezostep control`): gains, the v̄ map the
+    /// feedforward inverts, the sensor delay, the run length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control: Option<crate::control::spec::ControlSpec>,
 }
 
 /// An ensemble of runs of the reduced-order model, each from its own seeded

@@ -252,6 +252,14 @@ impl Scene {
                     allowed: e.allowed,
                 })?;
         }
+        if let Some(k) = &self.control {
+            k.check().map_err(|e| SceneError::Invalid {
+                path: path.to_path_buf(),
+                key: e.key,
+                value: e.value,
+                allowed: e.allowed,
+            })?;
+        }
         if let Some(r) = &self.release {
             c.check(
                 "release.time",
