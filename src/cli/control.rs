@@ -1,9 +1,11 @@
-//! `piezostep control SCENE --velocity V`: a closed-loop velocity hold on
-//! the reduced-order model, with the scene's instrument chain in the loop.
+//! `piezostep control SCENE (--velocity V | --position Y)`: a closed-loop
+//! velocity hold or move on the reduced-order model, with the scene's
+//! instrument chain in the loop.
 
 use super::{load_plan, mm_s, output_dir, Failure, SceneArgs};
 use crate::control::closed_loop::LoopRecord;
-use crate::job::control::{velocity_job, VelocityReport};
+use crate::control::Mode;
+use crate::job::control::{position_job, velocity_job, PositionReport, VelocityReport};
 use crate::study::plot::{series_colour, write_line_figure};
 use std::path::{Path, PathBuf};
 
@@ -14,8 +16,21 @@ pub struct ControlArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
     /// Hold this mean velocity, m/s [default: the scene's control.velocity].
-    #[arg(long, value_name = "M_PER_S", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "M_PER_S",
+        allow_negative_numbers = true,
+        conflicts_with = "position"
+    )]
     pub velocity: Option<f64>,
+    /// Move to this position, m from the start [default: the scene's
+    /// control.position].
+    #[arg(long, value_name = "M", allow_negative_numbers = true)]
+    pub position: Option<f64>,
+    /// Target window for --position, ± m [default: the scene's
+    /// control.window].
+    #[arg(long, value_name = "M")]
+    pub window: Option<f64>,
     /// Closed-loop runs with sensor-noise seeds control.seed + 0 … N−1, in
     /// parallel.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -29,37 +44,66 @@ pub struct ControlArgs {
 
 pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
     let plan = load_plan(&args.scene, &[])?;
-    let Some(target) = args.velocity.or(plan.control.velocity) else {
-        return Err(Failure {
-            code: 2,
-            message: format!(
-                "{}: no target: give --velocity M_PER_S (or control.velocity in the scene)",
-                args.scene.scene.display()
-            ),
-        });
-    };
-    if !(target.is_finite() && target != 0.0) {
-        return Err(Failure {
-            code: 2,
-            message: format!("--velocity {target}: a finite, non-zero velocity in m/s is allowed"),
-        });
-    }
+    let bad = |message: String| Failure { code: 2, message };
     if !(1..=1024).contains(&args.seeds) {
-        return Err(Failure {
-            code: 2,
-            message: format!("--seeds {}: an integer 1 … 1024 is allowed", args.seeds),
-        });
+        return Err(bad(format!(
+            "--seeds {}: an integer 1 … 1024 is allowed",
+            args.seeds
+        )));
     }
     let dir = output_dir(&args.scene, &plan.name)?.join("control");
-    super::create_dir(&dir)?;
     let spinner = super::spinner(args.scene.quiet || args.scene.json, "closed loop");
-    let (report, record) = velocity_job(&plan, target, args.seeds, args.critical_gain, &|stage| {
-        spinner.set_message(stage.to_string())
-    })
-    .map_err(super::job_failure(&args.scene.scene, &plan))?;
+    let stage = |s: &str| spinner.set_message(s.to_string());
+    let failure = super::job_failure(&args.scene.scene, &plan);
+    let position = args.position.or(if args.velocity.is_some() {
+        None
+    } else {
+        plan.control.position
+    });
+    if let Some(target) = position {
+        let window = args.window.unwrap_or(plan.control.window);
+        if !target.is_finite() {
+            return Err(bad(format!(
+                "--position {target}: a finite position in m is allowed"
+            )));
+        }
+        if !(window.is_finite() && window > 0.0) {
+            return Err(bad(format!(
+                "--window {window}: a finite window > 0 m is allowed"
+            )));
+        }
+        let (report, record) =
+            position_job(&plan, target, window, args.seeds, &stage).map_err(failure)?;
+        spinner.finish_and_clear();
+        super::create_dir(&dir)?;
+        let json = serde_json::to_string_pretty(&report).expect("report serializes");
+        let mut written = write_common(&dir, &json, &record)?;
+        written.extend(position_figure(&dir, &report, &record)?);
+        if args.scene.json {
+            println!("{json}");
+        } else {
+            print_position(&report, &written);
+        }
+        return Ok(());
+    }
+    let Some(target) = args.velocity.or(plan.control.velocity) else {
+        return Err(bad(format!(
+            "{}: no target: give --velocity M_PER_S or --position M (or control.velocity / control.position in the scene)",
+            args.scene.scene.display()
+        )));
+    };
+    if !(target.is_finite() && target != 0.0) {
+        return Err(bad(format!(
+            "--velocity {target}: a finite, non-zero velocity in m/s is allowed"
+        )));
+    }
+    let (report, record) =
+        velocity_job(&plan, target, args.seeds, args.critical_gain, &stage).map_err(failure)?;
     spinner.finish_and_clear();
-    let written = write_outputs(&dir, &report, &record)?;
+    super::create_dir(&dir)?;
     let json = serde_json::to_string_pretty(&report).expect("report serializes");
+    let mut written = write_common(&dir, &json, &record)?;
+    written.extend(velocity_figure(&dir, &report, &record)?);
     if args.scene.json {
         println!("{json}");
         return Ok(());
@@ -68,51 +112,60 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn write_outputs(
-    dir: &Path,
-    report: &VelocityReport,
-    record: &LoopRecord,
-) -> Result<Vec<PathBuf>, Failure> {
+/// control.json and control.csv (one row per interval).
+fn write_common(dir: &Path, json: &str, record: &LoopRecord) -> Result<Vec<PathBuf>, Failure> {
     let json_path = dir.join("control.json");
-    super::write_file(
-        &json_path,
-        serde_json::to_string_pretty(report).expect("report serializes"),
-    )?;
+    super::write_file(&json_path, json)?;
     let csv_path = dir.join("control.csv");
-    let mut w = csv::Writer::from_path(&csv_path).map_err(|e| Failure {
-        code: 1,
-        message: format!("cannot write {}: {e}", csv_path.display()),
-    })?;
     let fail = |e: csv::Error| Failure {
         code: 1,
         message: format!("cannot write {}: {e}", csv_path.display()),
     };
+    let mut w = csv::Writer::from_path(&csv_path).map_err(fail)?;
     w.write_record([
-        "cycle",
+        "interval",
         "time_s",
+        "duration_s",
         "true_position_m",
         "measured_position_m",
         "amplitude",
+        "offset_m",
         "mode",
-        "cycle_velocity_m_s",
+        "interval_velocity_m_s",
     ])
     .map_err(fail)?;
     for c in &record.cycles {
         w.write_record([
             c.cycle.to_string(),
             c.time.to_string(),
+            c.duration.to_string(),
             c.true_position.to_string(),
             c.measured_position.to_string(),
             c.amplitude.to_string(),
-            serde_json::to_value(c.mode)
-                .ok()
-                .and_then(|v| v.as_str().map(String::from))
-                .unwrap_or_default(),
+            c.offset.to_string(),
+            mode_name(c.mode).to_string(),
             c.mean_velocity.to_string(),
         ])
         .map_err(fail)?;
     }
-    w.flush()?;
+    w.flush().map_err(|e| super::write_failure(&csv_path, e))?;
+    Ok(vec![json_path, csv_path])
+}
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Step => "step",
+        Mode::Scan => "scan",
+        Mode::Hold => "hold",
+        Mode::Slip => "slip",
+    }
+}
+
+fn velocity_figure(
+    dir: &Path,
+    report: &VelocityReport,
+    record: &LoopRecord,
+) -> Result<Vec<PathBuf>, Failure> {
     let t = |f: &dyn Fn(&crate::control::closed_loop::CycleRecord) -> f64| -> Vec<(f64, f64)> {
         record.cycles.iter().map(|c| (c.time, f(c))).collect()
     };
@@ -149,20 +202,178 @@ fn write_outputs(
             vec![("command".to_string(), series_colour(3), t(&|c| c.amplitude))],
         ),
     ];
-    let mut written = vec![json_path, csv_path];
-    written.extend(
-        write_line_figure(
-            &dir.join("control"),
-            &format!(
-                "{}: velocity control at {:.3} mm/s",
-                report.scene,
-                target * 1e3
-            ),
-            &panels,
-        )
-        .map_err(Failure::from)?,
+    write_line_figure(
+        &dir.join("control"),
+        &format!(
+            "{}: velocity control at {:.3} mm/s",
+            report.scene,
+            target * 1e3
+        ),
+        &panels,
+    )
+    .map_err(Failure::from)
+}
+
+/// Lines of `f(record)` against time, one per contiguous stretch of a
+/// mode, coloured by mode (each mode named once).
+fn mode_lines(
+    record: &LoopRecord,
+    from: f64,
+    f: &dyn Fn(&crate::control::closed_loop::CycleRecord) -> f64,
+) -> Vec<crate::study::plot::Line> {
+    let mut lines: Vec<crate::study::plot::Line> = Vec::new();
+    let mut named = [false; 4];
+    let mut last: Option<Mode> = None;
+    for c in record.cycles.iter().filter(|c| c.time >= from) {
+        if last != Some(c.mode) {
+            let k = c.mode as usize;
+            let name = if named[k] {
+                String::new()
+            } else {
+                mode_name(c.mode).to_string()
+            };
+            named[k] = true;
+            // Start at the previous point, so that the stretches join.
+            let start: Vec<(f64, f64)> = lines
+                .last()
+                .and_then(|l| l.2.last().copied())
+                .into_iter()
+                .collect();
+            lines.push((name, series_colour(k), start));
+            last = Some(c.mode);
+        }
+        if let Some(l) = lines.last_mut() {
+            l.2.push((c.time, f(c)));
+        }
+    }
+    lines
+}
+
+fn position_figure(
+    dir: &Path,
+    report: &PositionReport,
+    record: &LoopRecord,
+) -> Result<Vec<PathBuf>, Failure> {
+    let target = report.target;
+    let w = report.settings.window;
+    let end = record.end_time();
+    // The error panel zooms on the approach: from 1 ms before the error
+    // first stays within 20 windows after the last step.
+    let last_step = record
+        .cycles
+        .iter()
+        .rev()
+        .find(|c| c.mode == Mode::Step)
+        .map_or(0.0, |c| c.time);
+    let near = record
+        .cycles
+        .iter()
+        .find(|c| c.time >= last_step && (c.true_position - target).abs() <= 20.0 * w)
+        .map_or(last_step, |c| c.time);
+    let fine_from = (near - 1e-3).max(last_step);
+    // Reference lines first, so that the modes are drawn over them.
+    let mut error_lines: Vec<crate::study::plot::Line> = [("window", 1.0), ("", -1.0)]
+        .iter()
+        .map(|&(name, sign)| {
+            (
+                name.to_string(),
+                plotters::style::RGBColor(120, 120, 120),
+                vec![(fine_from, sign * w * 1e9), (end, sign * w * 1e9)],
+            )
+        })
+        .collect();
+    error_lines.extend(mode_lines(record, fine_from, &|c| {
+        (c.true_position - target) * 1e9
+    }));
+    let mut position_lines = vec![(
+        "target".to_string(),
+        plotters::style::RGBColor(120, 120, 120),
+        vec![(0.0, target * 1e6), (end, target * 1e6)],
+    )];
+    position_lines.extend(mode_lines(record, 0.0, &|c| c.true_position * 1e6));
+    let panels = vec![
+        (
+            "time (s)".to_string(),
+            "true position (µm)".to_string(),
+            position_lines,
+        ),
+        (
+            "time (s)".to_string(),
+            "true position − target (nm)".to_string(),
+            error_lines,
+        ),
+        (
+            "time (s)".to_string(),
+            "deflection command (µm)".to_string(),
+            mode_lines(record, 0.0, &|c| c.offset * 1e6),
+        ),
+    ];
+    write_line_figure(
+        &dir.join("control"),
+        &format!(
+            "{}: a {:.3} µm move into ±{:.1} nm",
+            report.scene,
+            target * 1e6,
+            w * 1e9
+        ),
+        &panels,
+    )
+    .map_err(Failure::from)
+}
+
+fn print_position(r: &PositionReport, written: &[PathBuf]) {
+    println!(
+        "piezostep control — {} (position, {} engine, {} chain)",
+        r.scene, r.engine, r.chain
     );
-    Ok(written)
+    let settle = r
+        .settle_time
+        .map_or("never".to_string(), |t| format!("{:.2} ms", t * 1e3));
+    println!(
+        "  target {:.4} µm ± {:.1} nm: settled {settle}, held {:.1} ms, final error {:+.3} nm{}",
+        r.target * 1e6,
+        r.settings.window * 1e9,
+        r.held_for * 1e3,
+        r.final_error * 1e9,
+        if r.in_window {
+            " (in window)"
+        } else {
+            " (NOT in window)"
+        }
+    );
+    println!(
+        "  open-loop travel {:.2} ms; stepping at {} ; modes: step {:.1} ms, scan {:.1} ms, hold {:.1} ms, slip {:.2} ms",
+        r.open_loop_travel_time * 1e3,
+        mm_s(r.mean_velocity),
+        r.mode_time.step * 1e3,
+        r.mode_time.scan * 1e3,
+        r.mode_time.hold * 1e3,
+        r.mode_time.slip * 1e3
+    );
+    match (&r.stability, &r.stability_error) {
+        (Some(s), _) => println!(
+            "  scan loop step map: spectral radius {:.4}, observed decay {:.4} per sample",
+            s.spectral_radius, s.observed_decay
+        ),
+        (None, Some(e)) => println!("  scan loop step map: not found ({e})"),
+        _ => {}
+    }
+    if let Some(f) = r.fault {
+        println!("  FAULT: following error exceeded at {:.4} µm", f * 1e6);
+    }
+    if !r.seeds.is_empty() {
+        let inside = r.seeds.iter().filter(|s| s.in_window).count();
+        println!(
+            "  {} seeds: {inside} in window; settle p95 {}; largest |final error| {:.3} nm",
+            r.seeds.len(),
+            r.settle_time_p95
+                .map_or("never".into(), |t| format!("{:.2} ms", t * 1e3)),
+            r.final_error_max.unwrap_or(0.0) * 1e9
+        );
+    }
+    for p in written {
+        println!("  wrote {}", p.display());
+    }
 }
 
 fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
@@ -182,10 +393,14 @@ fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
         "  feedforward amplitude {:.4}, final {:.4}; gains kp {} ki {}",
         r.feedforward_amplitude, r.final_amplitude, r.gains.kp, r.gains.ki
     );
-    println!(
-        "  step map: spectral radius {:.4}, observed decay {:.4} per cycle",
-        r.stability.spectral_radius, r.stability.observed_decay
-    );
+    match (&r.stability, &r.stability_error) {
+        (Some(s), _) => println!(
+            "  step map: spectral radius {:.4}, observed decay {:.4} per cycle",
+            s.spectral_radius, s.observed_decay
+        ),
+        (None, Some(e)) => println!("  step map: not found ({e})"),
+        _ => {}
+    }
     if let Some(g) = &r.critical_gain {
         println!(
             "  critical ki: step map {:.4} ({}, multiplier {:.3}{:+.3}i), simulation {:.4}{}",
@@ -194,11 +409,25 @@ fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
             g.multiplier[0],
             g.multiplier[1],
             g.simulated_ki,
-            if g.simulated_period_two { " (period 2 above it)" } else { "" }
+            if g.simulated_period_two {
+                " (period 2 above it)"
+            } else {
+                ""
+            }
+        );
+    }
+    if r.saturated > 0 {
+        println!(
+            "  WARNING: {} sensor samples saturated or clipped: the loop was blind there",
+            r.saturated
         );
     }
     if let Some(m) = r.velocity_error_max {
-        println!("  {} seeds: largest |error| {:.3} %", r.seeds.len(), 100.0 * m);
+        println!(
+            "  {} seeds: largest |error| {:.3} %",
+            r.seeds.len(),
+            100.0 * m
+        );
     }
     for p in written {
         println!("  wrote {}", p.display());

@@ -40,7 +40,6 @@ enum Source {
 pub struct SensorChain {
     source: Source,
     delay: f64,
-    period: f64,
     /// `(time, reading)` pairs, oldest first; only the latest one at or
     /// before the next control instant's `t − delay` is kept beyond it.
     samples: VecDeque<(f64, f64)>,
@@ -55,20 +54,12 @@ const TIME_EPS: f64 = 1e-12;
 
 impl SensorChain {
     /// The chain of `instrument` (ideal when `None`), its noise seeded
-    /// with `seed`, readings `delay` s late, for a loop with drive period
-    /// `period` s starting with the body at the true position `start`, m.
-    pub fn new(
-        instrument: Option<&Instrument>,
-        seed: u64,
-        delay: f64,
-        period: f64,
-        start: f64,
-    ) -> Self {
+    /// with `seed`, readings `delay` s late, for a loop starting with the
+    /// body at the true position `start`, m.
+    pub fn new(instrument: Option<&Instrument>, seed: u64, delay: f64, start: f64) -> Self {
         let mut made_causal = false;
         let source = match instrument {
-            Some(Instrument {
-                video: Some(v), ..
-            }) => Source::Video(v.clone()),
+            Some(Instrument { video: Some(v), .. }) => Source::Video(v.clone()),
             Some(Instrument {
                 sensor: Some(sensor),
                 adc: Some(adc),
@@ -90,7 +81,6 @@ impl SensorChain {
         let mut chain = SensorChain {
             source,
             delay,
-            period,
             samples: VecDeque::new(),
             saturated: 0,
             made_causal,
@@ -102,9 +92,9 @@ impl SensorChain {
     }
 
     /// The times, relative to `t0`, at which the chain samples during the
-    /// cycle `(t0, t0 + period]`.
-    pub fn sample_times(&self, t0: f64) -> Vec<f64> {
-        let t1 = t0 + self.period;
+    /// interval `(t0, t0 + duration]`.
+    pub fn sample_times(&self, t0: f64, duration: f64) -> Vec<f64> {
+        let t1 = t0 + duration;
         // Grid instants in (t0, t1]: the sample at a control instant is
         // taken before the controller reads it.
         let grid = |rate: f64| -> Vec<f64> {
@@ -112,17 +102,19 @@ impl SensorChain {
             (first..)
                 .map(|j| j as f64 / rate)
                 .take_while(|&t| t <= t1 + TIME_EPS)
-                .map(|t| (t - t0).min(self.period))
+                .map(|t| (t - t0).min(duration))
                 .collect()
         };
         match &self.source {
             Source::Sampled { rate, .. } => grid(*rate),
             Source::Video(v) => grid(v.frame_rate),
-            // The control instant t0 + m T (the first m ≥ 1 with m T − delay
-            // in (0, T]) reads the position at t0 + m T − delay.
+            // With intervals of this length P, the control instant t0 + m P
+            // (the first m ≥ 1 with m P − delay in (0, P]) reads the
+            // position at t0 + m P − delay: exact while the intervals keep
+            // their length (a velocity loop's drive cycles).
             Source::Ideal => {
-                let m = (self.delay / self.period).floor() + 1.0;
-                vec![(m * self.period - self.delay).clamp(0.0, self.period)]
+                let m = (self.delay / duration).floor() + 1.0;
+                vec![(m * duration - self.delay).clamp(0.0, duration)]
             }
         }
     }
@@ -172,6 +164,13 @@ impl SensorChain {
     /// The pending readings (times and values), for the step map.
     pub fn pending(&self) -> Vec<(f64, f64)> {
         self.samples.iter().copied().collect()
+    }
+
+    /// The pending readings after dropping those the reading at `t` no
+    /// longer needs, times relative to `t`.
+    pub fn pending_at(&mut self, t: f64) -> Vec<(f64, f64)> {
+        self.reading(t);
+        self.samples.iter().map(|&(s, v)| (s - t, v)).collect()
     }
 
     /// Replace the pending readings.

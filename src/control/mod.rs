@@ -48,7 +48,7 @@
 //! impl Controller for BangBang {
 //!     fn update(&mut self, r: &Reading) -> Command {
 //!         let amplitude = if r.position < self.target { 1.0 } else { -1.0 };
-//!         Command { amplitude, mode: Mode::Step }
+//!         Command::step(amplitude, 0.0)
 //!     }
 //! }
 //!
@@ -62,6 +62,7 @@
 
 pub mod chain;
 pub mod closed_loop;
+pub mod position;
 pub mod spec;
 pub mod step_map;
 pub mod velocity;
@@ -72,38 +73,76 @@ use serde::Serialize;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
-    /// Stepping: the stick-slip drive at the commanded amplitude.
+    /// Stepping: one stick-slip drive cycle at the commanded amplitude.
     Step,
-    /// Scanning: the actuator's slow deflection carries the body.
+    /// Scanning: the actuators' slow deflection carries the body.
     Scan,
-    /// Holding inside the dead band.
+    /// Holding inside the dead band: the deflection is held.
     Hold,
+    /// Forced slip: the deflection returned fast toward mid-stroke, so
+    /// that the body slips and stays (re-centring the actuators).
+    Slip,
 }
 
-/// The drive for the next cycle.
+/// The drive for the next interval: one drive cycle (step) or one
+/// control sample (scan, hold, slip).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Command {
-    /// Signed scale of the scene's drive: 1 = as the scene states it, −1
-    /// reversed, 0 = no stepping (see the module docs).
-    pub amplitude: f64,
     /// The controller's mode.
     pub mode: Mode,
+    /// Step: signed scale of the scene's drive, 1 = as the scene states
+    /// it, −1 reversed (see the module docs). Other modes: 0.
+    pub amplitude: f64,
+    /// The actuators' slow deflection at the interval's end, as the body
+    /// displacement it carries, m, from the deflection the run started
+    /// with (scan, hold, slip: reached by a linear ramp of the voltage
+    /// over the interval; a step cycle starts and ends at the deflection
+    /// it found).
+    pub offset: f64,
+    /// Length of the interval, s (a step cycle lasts one drive period,
+    /// whatever this says).
+    pub duration: f64,
+}
+
+impl Command {
+    /// One drive cycle at amplitude scale `amplitude`, about the current
+    /// deflection `offset`.
+    pub fn step(amplitude: f64, offset: f64) -> Self {
+        Command {
+            mode: Mode::Step,
+            amplitude,
+            offset,
+            duration: 0.0,
+        }
+    }
+
+    /// A ramp of the deflection to `offset` over `duration` s in `mode`
+    /// (scan, hold or slip).
+    pub fn ramp(mode: Mode, offset: f64, duration: f64) -> Self {
+        Command {
+            mode,
+            amplitude: 0.0,
+            offset,
+            duration,
+        }
+    }
 }
 
 /// One measurement handed to the controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Reading {
-    /// Time of the control instant, s (the start of drive cycle `cycle`).
+    /// Time of the control instant, s (the start of interval `cycle`).
     pub time: f64,
     /// Measured position, m: the instrument chain's latest sample taken
     /// at or before `time − delay`, on the true position's axis.
     pub position: f64,
-    /// Index of the drive cycle about to be played (0 = the first).
+    /// Index of the interval about to be played (0 = the first).
     pub cycle: usize,
 }
 
-/// A control law: measured signal in, drive command out, once per drive
-/// cycle. See the module docs for an example.
+/// A control law: measured signal in, drive command out, once per
+/// interval (a drive cycle when stepping, a control sample when scanning).
+/// See the module docs for an example.
 pub trait Controller: Send {
     /// The command for the cycle starting at `reading.time`.
     fn update(&mut self, reading: &Reading) -> Command;
@@ -138,27 +177,38 @@ pub trait Controller: Send {
     }
 }
 
-/// What the loop drives, one drive cycle at a time, its physical state
-/// carried from cycle to cycle.
+/// What the loop drives, one interval at a time, its physical state
+/// carried from interval to interval.
 pub trait CyclePlant {
     /// Drive period, s.
     fn period(&self) -> f64;
 
-    /// Play one drive cycle under `command` from the current state, and
-    /// return the true position (m) at each of `times` (s, relative to the
-    /// cycle's start, within `[0, period]`, ascending).
+    /// Play one interval under `command` from the current state (a drive
+    /// cycle for [`Mode::Step`], else a ramp of the deflection over
+    /// `command.duration`), and return the true position (m) at each of
+    /// `times` (s, relative to the interval's start, within its length,
+    /// ascending).
     fn cycle(&mut self, command: &Command, times: &[f64]) -> Result<Vec<f64>, PlantError>;
 
-    /// The true position at the current cycle boundary, m.
+    /// The true position at the current interval boundary, m.
     fn position(&self) -> f64;
 
-    /// The physical state at the current cycle boundary without the
-    /// position: body velocity, then each modal tip's deflection and
-    /// velocity (SI).
+    /// The actuators' slow deflection now, as the body displacement it
+    /// carries from the run's start, m (see [`Command::offset`]).
+    fn offset(&self) -> f64;
+
+    /// The physical state at the current boundary without the position:
+    /// body velocity, each modal tip's deflection and velocity, each
+    /// signal's voltage offset (SI).
     fn state(&self) -> Vec<f64>;
 
     /// Set the state (as [`CyclePlant::state`] gives it) and the position.
     fn set_state(&mut self, state: &[f64], position: f64);
+
+    /// Whether the plant can scan (ramp its actuators' deflection): the
+    /// reduced-order model's voltage-driven tips can; its prescribed tips
+    /// follow the periodic waveform only.
+    fn can_scan(&self) -> bool;
 
     /// A scale for each state component (the step map's finite
     /// differences and distances), in the components' units.

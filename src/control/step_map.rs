@@ -8,7 +8,8 @@
 //!
 //! For a translation-invariant law (velocity control) every position in
 //! `x` is taken relative to the body's, and the body's position itself is
-//! not a state: the map is the same wherever the body stands. Its fixed
+//! not a state: the map is the same wherever the body stands. Otherwise
+//! (position control) the body's position leads the state. Its fixed
 //! point `x*` is the closed loop's steady orbit, found by Newton's method
 //! on `F(x) − x` from the end of a run; its multipliers are the
 //! eigenvalues of the Jacobian `∂F/∂x` at `x*` (central differences, each
@@ -24,7 +25,7 @@
 //! differences of 1e-6 do.
 
 use super::chain::SensorChain;
-use super::closed_loop::step;
+use super::closed_loop::{step, Clock};
 use super::{Controller, CyclePlant, PlantError};
 use nalgebra::{DMatrix, DVector};
 
@@ -33,54 +34,129 @@ pub struct StepMap<'a> {
     plant: &'a mut dyn CyclePlant,
     controller: &'a mut dyn Controller,
     chain: &'a mut SensorChain,
-    /// The cycle index the map is evaluated at (times of the chain).
-    cycle: usize,
+    /// Where the map is evaluated (times of the chain).
+    clock: Clock,
     /// Positions relative to the body's (translation-invariant law).
     translate: bool,
-    /// The body's position when not translating, m.
-    position: f64,
-    /// Times of the chain's pending readings, relative to the cycle start.
+    /// Times of the chain's pending readings, relative to the interval
+    /// start.
     pending_times: Vec<f64>,
-    /// Sizes: plant, controller, chain.
-    sizes: [usize; 3],
+    /// Sizes: position (0 or 1), plant, controller, chain.
+    sizes: [usize; 4],
     scale: Vec<f64>,
+    /// A direction the map leaves unchanged by construction (see
+    /// [`StepMap::with_neutral`]), with the component it is eliminated by.
+    neutral: Option<(DVector<f64>, usize)>,
+    /// Finite-difference step, a fraction of each component's scale.
+    fd_step: f64,
 }
 
 impl<'a> StepMap<'a> {
-    /// The map of the loop as it stands before cycle `cycle` (the plant,
-    /// controller and chain are used as the evaluation's working copies).
+    /// The map of the loop as it stands at `clock` (the plant, controller
+    /// and chain are used as the evaluation's working copies).
     pub fn new(
         plant: &'a mut dyn CyclePlant,
         controller: &'a mut dyn Controller,
         chain: &'a mut SensorChain,
-        cycle: usize,
+        clock: Clock,
     ) -> Self {
         let translate = controller.translation_invariant();
-        let period = plant.period();
-        let t = cycle as f64 * period;
+        let t = clock.time;
         chain.reading(t);
         let pending_times: Vec<f64> = chain.pending().iter().map(|p| p.0 - t).collect();
         let (np, nc) = (plant.state().len(), controller.state().len());
-        let position_scale = plant.state_scale()[0] * period;
-        let mut scale = plant.state_scale();
+        let position_scale = plant.state_scale()[0] * plant.period();
+        let ny = usize::from(!translate);
+        let mut scale = vec![position_scale; ny];
+        scale.extend(plant.state_scale());
         scale.extend(
             controller
                 .state_scale()
                 .unwrap_or_else(|| vec![position_scale; nc]),
         );
         scale.extend(std::iter::repeat_n(position_scale, pending_times.len()));
-        let position = plant.position();
         StepMap {
-            sizes: [np, nc, pending_times.len()],
+            sizes: [ny, np, nc, pending_times.len()],
             plant,
             controller,
             chain,
-            cycle,
+            clock,
             translate,
-            position,
             pending_times,
             scale,
+            neutral: None,
+            fd_step: 1e-6,
         }
+    }
+
+    /// The same map differentiated with steps of `fd_step` of each
+    /// component's scale (1e-6 by default).
+    pub fn with_fd_step(mut self, fd_step: f64) -> Self {
+        self.fd_step = fd_step;
+        self
+    }
+
+    /// Declare a direction `n` of exact neutrality, `F(x + s n) = F(x) + s
+    /// n` near the fixed point (a body stuck to its tips sits at any
+    /// deflection of them: shifting the actuators' deflection, voltages
+    /// and the controller's deflection together, the body fixed, changes
+    /// nothing else). Its multiplier is 1 by construction, not a
+    /// stability property: the multipliers and distances are then those
+    /// of the quotient map, the state taken modulo `n`. The chain must not
+    /// hold readings along `n` (it reads the body).
+    pub fn with_neutral(mut self, n: DVector<f64>) -> Self {
+        let i = (0..n.len())
+            .max_by(|&a, &b| {
+                (n[a] / self.scale[a])
+                    .abs()
+                    .total_cmp(&(n[b] / self.scale[b]).abs())
+            })
+            .unwrap_or(0);
+        self.neutral = Some((n, i));
+        self
+    }
+
+    /// [`StepMap::with_neutral`] with the direction given as its plant part
+    /// ([`CyclePlant::state`]'s layout) and its controller part; the body's
+    /// position and the chain's readings do not move along it.
+    pub fn with_neutral_parts(self, plant: &[f64], controller: &[f64]) -> Self {
+        let [ny, _, _, nq] = self.sizes;
+        let n: Vec<f64> = std::iter::repeat_n(0.0, ny)
+            .chain(plant.iter().copied())
+            .chain(controller.iter().copied())
+            .chain(std::iter::repeat_n(0.0, nq))
+            .collect();
+        self.with_neutral(DVector::from_vec(n))
+    }
+
+    /// The neutral direction's size, the state's other components then
+    /// taken modulo it.
+    fn project(&self, dx: &DVector<f64>) -> DVector<f64> {
+        match &self.neutral {
+            Some((n, i)) => dx - n * (dx[*i] / n[*i]),
+            None => dx.clone(),
+        }
+    }
+
+    /// The multipliers at `x` (of the quotient map, with a neutral
+    /// direction).
+    pub fn multipliers(&mut self, x: &DVector<f64>) -> Result<Multipliers, PlantError> {
+        let j = self.jacobian(x)?;
+        Ok(match &self.neutral {
+            None => Multipliers::of(&j),
+            Some((n, i)) => {
+                // Coordinates z = P x, P = I − n e_iᵀ / n_i, component i
+                // (always 0 in z) dropped; n in scaled coordinates.
+                let n = n.component_div(&DVector::from_column_slice(&self.scale));
+                let dim = j.nrows();
+                let mut p: DMatrix<f64> = DMatrix::identity(dim, dim);
+                for r in 0..dim {
+                    p[(r, *i)] -= n[r] / n[*i];
+                }
+                let q: DMatrix<f64> = (p * &j).remove_row(*i).remove_column(*i);
+                Multipliers::of(&q)
+            }
+        })
     }
 
     /// Dimension of the state.
@@ -97,7 +173,8 @@ impl<'a> StepMap<'a> {
     pub fn current(&mut self) -> DVector<f64> {
         let y = self.plant.position();
         let shift = if self.translate { y } else { 0.0 };
-        let mut x = self.plant.state();
+        let mut x = if self.translate { vec![] } else { vec![y] };
+        x.extend(self.plant.state());
         self.controller.shift(-shift);
         x.extend(self.controller.state());
         self.controller.shift(shift);
@@ -105,69 +182,68 @@ impl<'a> StepMap<'a> {
         DVector::from_vec(x)
     }
 
-    /// One cycle of the loop from state `x`.
+    /// One interval of the loop from state `x`.
     pub fn apply(&mut self, x: &DVector<f64>) -> Result<DVector<f64>, PlantError> {
-        let [np, nc, nq] = self.sizes;
-        let period = self.plant.period();
-        let t = self.cycle as f64 * period;
-        let y0 = if self.translate { 0.0 } else { self.position };
-        self.plant.set_state(&x.as_slice()[..np], y0);
-        self.controller.set_state(&x.as_slice()[np..np + nc]);
+        let [ny, np, nc, nq] = self.sizes;
+        let x = x.as_slice();
+        let t = self.clock.time;
+        let y0 = if self.translate { 0.0 } else { x[0] };
+        self.plant.set_state(&x[ny..ny + np], y0);
+        self.controller.set_state(&x[ny + np..ny + np + nc]);
         let pending: Vec<(f64, f64)> = self
             .pending_times
             .iter()
-            .zip(&x.as_slice()[np + nc..])
+            .zip(&x[ny + np + nc..])
             .map(|(&s, &v)| (t + s, v))
             .collect();
         self.chain.set_pending(&pending);
-        step(self.plant, self.controller, self.chain, self.cycle)?;
+        let mut clock = self.clock;
+        step(self.plant, self.controller, self.chain, &mut clock)?;
         let y1 = self.plant.position();
-        self.chain.reading(t + period);
+        let after = self.chain.pending_at(clock.time);
         let shift = if self.translate { y1 } else { 0.0 };
-        let mut out = self.plant.state();
+        let mut out = if self.translate { vec![] } else { vec![y1] };
+        out.extend(self.plant.state());
         self.controller.shift(-shift);
         out.extend(self.controller.state());
-        let after = self.chain.pending();
         if after.len() != nq {
             return Err(PlantError(format!(
-                "the step map's chain held {} readings after a cycle, {nq} before: the delay must keep one count of pending readings",
+                "the step map's chain held {} readings after an interval, {nq} before: the delay must keep one count of pending readings",
                 after.len()
             )));
         }
         out.extend(after.iter().map(|p| p.1 - shift));
-        if !self.translate {
-            self.position = y1;
-        }
         Ok(DVector::from_vec(out))
     }
 
-    /// The Jacobian `∂F/∂x` at `x` by central differences.
+    /// The Jacobian `∂F/∂x` at `x` by central differences, in scaled
+    /// coordinates `x_i / scale_i` (`D⁻¹ J D`: the same multipliers; the
+    /// state mixes volts, metres and m/s, and unscaled the eigenvalue
+    /// solver loses the small ones to the large entries).
     pub fn jacobian(&mut self, x: &DVector<f64>) -> Result<DMatrix<f64>, PlantError> {
         let n = x.len();
         let mut j = DMatrix::zeros(n, n);
-        let position = self.position;
         for i in 0..n {
-            let h = 1e-6 * self.scale[i];
+            let h = self.fd_step * self.scale[i];
             let mut xp = x.clone();
             xp[i] += h;
-            self.position = position;
             let fp = self.apply(&xp)?;
             let mut xm = x.clone();
             xm[i] -= h;
-            self.position = position;
             let fm = self.apply(&xm)?;
-            j.set_column(i, &((fp - fm) / (2.0 * h)));
+            let column = (fp - fm).component_div(&DVector::from_column_slice(&self.scale))
+                / (2.0 * self.fd_step);
+            j.set_column(i, &column);
         }
-        self.position = position;
         Ok(j)
     }
 
-    /// Scaled distance `‖(a − b)/scale‖₂`.
+    /// Scaled distance `‖(a − b)/scale‖₂` (modulo a neutral direction).
     pub fn distance(&self, a: &DVector<f64>, b: &DVector<f64>) -> f64 {
-        a.iter()
-            .zip(b.iter())
+        self.project(&(a - b))
+            .iter()
             .zip(&self.scale)
-            .map(|((p, q), s)| ((p - q) / s).powi(2))
+            .map(|(d, s)| (d / s).powi(2))
             .sum::<f64>()
             .sqrt()
     }
@@ -180,23 +256,38 @@ impl<'a> StepMap<'a> {
         x: &DVector<f64>,
         tol: f64,
     ) -> Result<(DVector<f64>, f64), PlantError> {
+        // Newton's steps, each kept only if it lowers the residual (a
+        // neutral direction makes J − I singular; the start, the end of a
+        // converged run, is then already the answer). With a neutral
+        // direction the step is solved by least squares (SVD).
         let mut x = x.clone();
         let n = x.len();
+        let mut residual = {
+            let fx = self.apply(&x)?;
+            self.distance(&fx, &x)
+        };
         for _ in 0..12 {
+            if residual < tol {
+                break;
+            }
             let fx = self.apply(&x)?;
             let j = self.jacobian(&x)?;
             let a = j - DMatrix::identity(n, n);
-            let Some(dx) = a.lu().solve(&(&x - &fx)) else {
+            let d = DVector::from_column_slice(&self.scale);
+            let Ok(dz) = a
+                .svd(true, true)
+                .solve(&(&x - &fx).component_div(&d), 1e-12)
+            else {
                 break;
             };
-            let step = self.distance(&dx, &DVector::zeros(n));
-            x += dx;
-            if step < tol {
+            let trial = &x + dz.component_mul(&d);
+            let ft = self.apply(&trial)?;
+            let r = self.distance(&ft, &trial);
+            if !(r < residual) {
                 break;
             }
+            (x, residual) = (trial, r);
         }
-        let fx = self.apply(&x)?;
-        let residual = self.distance(&fx, &x);
         Ok((x, residual))
     }
 }
@@ -251,22 +342,29 @@ pub fn observed_decay(
     cycles: usize,
     skip: usize,
 ) -> Result<(f64, Vec<f64>), PlantError> {
-    let position = map.position;
     let scale = DVector::from_column_slice(map.scale());
-    let mut x = fixed + scale * epsilon;
+    let mut x = fixed + map.project(&(scale * epsilon));
     let mut d = Vec::with_capacity(cycles + 1);
     d.push(map.distance(&x, fixed));
     for _ in 0..cycles {
         x = map.apply(&x)?;
         d.push(map.distance(&x, fixed));
     }
-    map.position = position;
     let floor = 1e-6 * d[0];
+    // The last cycle above the floor; the fit takes the last three
+    // quarters of the run down to it (at least from `skip`): the slowest
+    // mode leads there, and a complex pair turns several times.
+    let last = d
+        .iter()
+        .skip(1)
+        .position(|&v| v <= floor)
+        .map_or(d.len() - 1, |k| k);
+    let from = skip.max(last / 4);
     let points: Vec<(f64, f64)> = d
         .iter()
         .enumerate()
-        .skip(skip)
-        .take_while(|(_, &v)| v > floor)
+        .take(last + 1)
+        .skip(from)
         .map(|(k, &v)| (k as f64, v.ln()))
         .collect();
     Ok((slope(&points).exp(), d))

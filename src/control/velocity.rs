@@ -25,7 +25,7 @@
 //! Anti-windup: the integrator does not move on a cycle whose command
 //! saturates.
 
-use super::{Command, Controller, Mode, Reading};
+use super::{Command, Controller, Reading};
 
 /// The open-loop v̄(u) map of the nominal plant, on a grid of amplitudes.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -68,6 +68,39 @@ impl AmplitudeMap {
     pub fn range(&self) -> (f64, f64) {
         let b = self.branch();
         (self.velocity[b.start], self.velocity[b.end - 1])
+    }
+
+    /// The inverse at `v` m/s, beyond the branch's ends extrapolated along
+    /// its end segments: the amplitude a stepping loop asks for when the
+    /// plant is slower or faster than the map (callers clamp it).
+    pub fn inverse_extrapolated(&self, v: f64) -> Option<f64> {
+        if let Some((u, _)) = self.inverse(v) {
+            return Some(u);
+        }
+        let b = self.branch();
+        if b.len() < 2 {
+            return None;
+        }
+        let (u, w) = (&self.amplitude[b.clone()], &self.velocity[b]);
+        let n = u.len();
+        let (k0, k1) = if v < w[0] { (0, 1) } else { (n - 2, n - 1) };
+        let slope = (w[k1] - w[k0]) / (u[k1] - u[k0]);
+        Some(u[k0] + (v - w[k0]) / slope)
+    }
+
+    /// v̄ at amplitude `u` by linear interpolation on the grid (constant
+    /// beyond its ends).
+    pub fn velocity_at(&self, u: f64) -> f64 {
+        let (a, w) = (&self.amplitude, &self.velocity);
+        let n = a.len();
+        if u <= a[0] || n == 1 {
+            return w[0];
+        }
+        if u >= a[n - 1] {
+            return w[n - 1];
+        }
+        let k = a.partition_point(|&x| x <= u).clamp(1, n - 1);
+        w[k - 1] + (w[k] - w[k - 1]) * (u - a[k - 1]) / (a[k] - a[k - 1])
     }
 
     /// The inverse at `v` m/s, by linear interpolation on [`Self::branch`]:
@@ -114,7 +147,13 @@ impl VelocityPi {
     /// Hold `target` m/s with drive period `period` s, feedforward
     /// `feedforward` (amplitude scale) and map slope `slope` (m/s per unit
     /// amplitude) there.
-    pub fn new(target: f64, period: f64, feedforward: f64, slope: f64, gains: VelocityGains) -> Self {
+    pub fn new(
+        target: f64,
+        period: f64,
+        feedforward: f64,
+        slope: f64,
+        gains: VelocityGains,
+    ) -> Self {
         VelocityPi {
             target,
             period,
@@ -158,10 +197,7 @@ impl Controller for VelocityPi {
         if limited == u {
             self.integral = integral;
         }
-        Command {
-            amplitude: limited,
-            mode: Mode::Step,
-        }
+        Command::step(limited, 0.0)
     }
 
     fn state(&self) -> Vec<f64> {

@@ -165,9 +165,12 @@ impl StreamingFilter {
     /// Filter the next sample.
     pub fn push(&mut self, x: f64) -> f64 {
         let sections = &self.sections;
-        let states = self
-            .states
-            .get_or_insert_with(|| sections.iter().map(|s| SectionState::steady(s, x)).collect());
+        let states = self.states.get_or_insert_with(|| {
+            sections
+                .iter()
+                .map(|s| SectionState::steady(s, x))
+                .collect()
+        });
         sections
             .iter()
             .zip(states.iter_mut())

@@ -183,6 +183,9 @@ impl Reader {
             x = x.clamp(lo, hi);
         }
         let (v, clipped) = self.adc.quantise(x * volts_per_m);
-        (v / volts_per_m - start + self.reference, saturated || clipped)
+        (
+            v / volts_per_m - start + self.reference,
+            saturated || clipped,
+        )
     }
 }

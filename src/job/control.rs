@@ -6,10 +6,10 @@
 use super::{build_device, voltage, JobError};
 use crate::analysis::Approach;
 use crate::control::chain::SensorChain;
-use crate::control::closed_loop::{self, LoopRecord};
+use crate::control::closed_loop::{self, Clock, LoopRecord};
 use crate::control::step_map::{observed_decay, Multipliers, StepMap};
 use crate::control::velocity::{AmplitudeMap, VelocityGains, VelocityPi};
-use crate::control::{Command, Controller, CyclePlant, PlantError};
+use crate::control::{Command, Controller, CyclePlant, Mode, PlantError};
 use crate::piezo::SampledSignal;
 use crate::plan::{Mechanics, Plan, Plant};
 use crate::rom::dynamic::ContactTip;
@@ -30,11 +30,22 @@ pub struct RomPlant {
     plant: Plant,
     inputs: Option<DriveTable>,
     period: f64,
-    /// The device of the last amplitude played.
-    device: Option<(f64, Device)>,
+    /// The device of the last stepping amplitude and start voltages played.
+    device: Option<(f64, Vec<f64>, Device)>,
     velocity: f64,
     tips: Vec<BodyState>,
     position: f64,
+    /// Each signal's voltage now (voltage-driven tips), V.
+    volts: Vec<f64>,
+    /// Each signal's voltage at the run's start, V.
+    volts_start: Vec<f64>,
+    /// Each signal's nominal static gain, m/V, signed so that a positive
+    /// voltage change carries the body forward (stacks: +K_DC; the
+    /// tripod's body-carried legs: −K_DC).
+    carry_gain: Vec<f64>,
+    /// Whether the voltages are part of [`CyclePlant::state`] (a loop that
+    /// scans; a stepping loop keeps them fixed, a neutral direction).
+    track_offset: bool,
     scale: Vec<f64>,
 }
 
@@ -54,6 +65,18 @@ impl RomPlant {
         } else {
             None
         };
+        let volts_start: Vec<f64> = inputs.as_ref().map_or(Vec::new(), |t| t.start.clone());
+        let body_frame = matches!(plant.mechanics, Mechanics::Tripod(_));
+        let carry_gain = (0..volts_start.len())
+            .map(|i| {
+                let k = plan.device.nominal.tip_model(i).dc_gain();
+                if body_frame {
+                    -k
+                } else {
+                    k
+                }
+            })
+            .collect();
         let mut p = RomPlant {
             plant: plant.clone(),
             inputs,
@@ -62,6 +85,10 @@ impl RomPlant {
             velocity: 0.0,
             tips: Vec::new(),
             position: 0.0,
+            volts: volts_start.clone(),
+            volts_start,
+            carry_gain,
+            track_offset: false,
             scale: Vec::new(),
         };
         let device = p.device_for(1.0)?;
@@ -75,20 +102,81 @@ impl RomPlant {
         };
         p.scale = std::iter::once(v_scale)
             .chain(p.tips.iter().flat_map(|_| [y_scale, v_scale]))
+            .chain(p.carry_gain.iter().map(|k| y_scale / k.abs()))
             .collect();
-        p.device = Some((1.0, device));
+        p.device = Some((1.0, p.volts.clone(), device));
         Ok(p)
     }
 
-    /// The device playing amplitude scale `u`.
+    /// The change of [`CyclePlant::state`] that moves the actuators'
+    /// deflection by one metre of body motion with the body held: each
+    /// modal tip's deflection by ±1 m (its frame's sign), each voltage by
+    /// 1 m over its carry gain (with [`RomPlant::tracking_offset`]).
+    pub fn actuator_shift(&self) -> Vec<f64> {
+        let body_frame = matches!(self.plant.mechanics, Mechanics::Tripod(_));
+        let sign = if body_frame { -1.0 } else { 1.0 };
+        let volts: &[f64] = if self.track_offset {
+            &self.carry_gain
+        } else {
+            &[]
+        };
+        std::iter::once(0.0)
+            .chain(self.tips.iter().flat_map(|_| [sign, 0.0]))
+            .chain(volts.iter().map(|k| 1.0 / k))
+            .collect()
+    }
+
+    /// The same plant with its voltages in its state (a loop that scans).
+    pub fn tracking_offset(mut self) -> Self {
+        self.track_offset = true;
+        self
+    }
+
+    /// The device of a ramp of every signal from its voltage now to
+    /// `target` V over `duration` s: the tips driven by the ramp through
+    /// the amplifier's output limits only (a slow ramp: the slew limit
+    /// does not bind; hysteresis and the stacks' cross coupling, designed
+    /// for the periodic drive, are left out while scanning).
+    fn ramp_device(&self, target: &[f64], duration: f64) -> Result<Device, JobError> {
+        let mut plant = self.plant.clone();
+        plant.playback = crate::plan::Playback {
+            amplifier_limit: plant.playback.amplifier_limit,
+            ..Default::default()
+        };
+        plant.actuators.coupling = crate::plan::CouplingSource::None;
+        let inputs: Vec<VoltageInput> = self
+            .volts
+            .iter()
+            .zip(target)
+            .map(|(&a, &b)| {
+                VoltageInput::Sampled(SampledSignal {
+                    period: 2.0 * duration,
+                    values: vec![a, b],
+                })
+            })
+            .collect();
+        build_device(&plant, Some(&inputs))
+    }
+
+    /// The device playing amplitude scale `u` from the run's start
+    /// voltages.
     pub fn device_for(&self, u: f64) -> Result<Device, JobError> {
+        self.device_from(u, &self.volts_start)
+    }
+
+    /// The device playing amplitude scale `u`, each cycle starting at the
+    /// voltages `volts`.
+    fn device_from(&self, u: f64, volts: &[f64]) -> Result<Device, JobError> {
         let mut plant = self.plant.clone();
         match &mut plant.mechanics {
             Mechanics::Tripod(p) => p.drive = p.drive.scaled(u),
             Mechanics::Stage(p) => p.drive = p.drive.scaled(u),
         }
         let inputs: Option<Vec<VoltageInput>> = self.inputs.as_ref().map(|t| {
-            t.at(u).into_iter().map(VoltageInput::Sampled).collect()
+            t.at(u, volts)
+                .into_iter()
+                .map(VoltageInput::Sampled)
+                .collect()
         });
         build_device(&plant, inputs.as_deref())
     }
@@ -101,10 +189,14 @@ impl RomPlant {
     }
 
     fn device_at(&mut self, u: f64) -> Result<&Device, JobError> {
-        if self.device.as_ref().is_none_or(|(a, _)| *a != u) {
-            self.device = Some((u, self.device_for(u)?));
+        if self
+            .device
+            .as_ref()
+            .is_none_or(|(a, v, _)| *a != u || *v != self.volts)
+        {
+            self.device = Some((u, self.volts.clone(), self.device_from(u, &self.volts)?));
         }
-        Ok(&self.device.as_ref().expect("just set").1)
+        Ok(&self.device.as_ref().expect("just set").2)
     }
 }
 
@@ -114,17 +206,31 @@ impl CyclePlant for RomPlant {
     }
 
     fn cycle(&mut self, command: &Command, times: &[f64]) -> Result<Vec<f64>, PlantError> {
-        let (period, v, y0) = (self.period, self.velocity, self.position);
+        let (v, y0) = (self.velocity, self.position);
         let tips = self.tips.clone();
-        let device = self
-            .device_at(command.amplitude)
-            .map_err(|e| PlantError(e.to_string()))?;
+        let err = |e: JobError| PlantError(e.to_string());
+        let (length, ramp);
+        let device = if command.mode == Mode::Step {
+            length = self.period;
+            ramp = None;
+            self.device_at(command.amplitude).map_err(err)?
+        } else {
+            length = command.duration;
+            let target: Vec<f64> = self
+                .volts_start
+                .iter()
+                .zip(&self.carry_gain)
+                .map(|(v0, k)| v0 + command.offset / k)
+                .collect();
+            ramp = Some((self.ramp_device(&target, length).map_err(err)?, target));
+            &ramp.as_ref().expect("just set").0
+        };
         let tr = match device {
-            Device::Voltage(m) => m.simulate(0.0, period, v, &tips),
-            other => other.simulate(0.0, period, v, None),
+            Device::Voltage(m) => m.simulate(0.0, length, v, &tips),
+            other => other.simulate(0.0, length, v, None),
         }
         .map_err(|e| PlantError(format!("simulation failed: {e}")))?;
-        let end = tr.state(period);
+        let end = tr.state(length);
         let modal: Vec<bool> = match device.modal() {
             Some(m) => m
                 .tips()
@@ -133,7 +239,7 @@ impl CyclePlant for RomPlant {
                 .collect(),
             None => Vec::new(),
         };
-        if let Some(t) = tr.tip_states(period) {
+        if let Some(t) = tr.tip_states(length) {
             self.tips = t;
         }
         // Prescribed tips restart on their waveform: nothing to carry.
@@ -142,9 +248,23 @@ impl CyclePlant for RomPlant {
                 *tip = BodyState::default();
             }
         }
+        if let Some((_, target)) = ramp {
+            self.volts = target;
+        }
         self.velocity = end.v;
         self.position = y0 + end.y;
         Ok(times.iter().map(|&s| y0 + tr.state(s).y).collect())
+    }
+
+    fn offset(&self) -> f64 {
+        self.volts
+            .first()
+            .zip(self.volts_start.first())
+            .map_or(0.0, |(v, v0)| (v - v0) * self.carry_gain[0])
+    }
+
+    fn can_scan(&self) -> bool {
+        self.inputs.is_some()
     }
 
     fn position(&self) -> f64 {
@@ -152,22 +272,38 @@ impl CyclePlant for RomPlant {
     }
 
     fn state(&self) -> Vec<f64> {
+        let volts = if self.track_offset {
+            &self.volts[..]
+        } else {
+            &[]
+        };
         std::iter::once(self.velocity)
             .chain(self.tips.iter().flat_map(|t| [t.y, t.v]))
+            .chain(volts.iter().copied())
             .collect()
     }
 
     fn set_state(&mut self, state: &[f64], position: f64) {
         self.velocity = state[0];
+        let n = self.tips.len();
         for (k, t) in self.tips.iter_mut().enumerate() {
             t.y = state[1 + 2 * k];
             t.v = state[2 + 2 * k];
+        }
+        if self.track_offset {
+            self.volts.copy_from_slice(&state[1 + 2 * n..]);
         }
         self.position = position;
     }
 
     fn state_scale(&self) -> Vec<f64> {
-        self.scale.clone()
+        let n = 1 + 2 * self.tips.len();
+        let keep = if self.track_offset {
+            self.scale.len()
+        } else {
+            n
+        };
+        self.scale[..keep].to_vec()
     }
 }
 
@@ -188,8 +324,8 @@ pub struct DriveTable {
     amplitude: Vec<f64>,
     /// The signals at each.
     signals: Vec<Vec<SampledSignal>>,
-    /// Each signal's voltage at every cycle start, V.
-    start: Vec<f64>,
+    /// Each signal's voltage at the start of the scene's own drive, V.
+    pub start: Vec<f64>,
 }
 
 impl DriveTable {
@@ -218,8 +354,10 @@ impl DriveTable {
         let one = at(1.0)?;
         let start = one.iter().map(|s| s.values[0]).collect();
         let (amplitude, signals) = if method == crate::scene::InputName::InverseFriction {
-            let mut grid = plan.control.map.clone();
+            // Both directions: a position loop steps back as well.
+            let mut grid: Vec<f64> = plan.control.map.iter().flat_map(|&u| [u, -u]).collect();
             grid.sort_by(f64::total_cmp);
+            grid.dedup();
             let signals = grid
                 .par_iter()
                 .map(|&u| at(u))
@@ -235,25 +373,21 @@ impl DriveTable {
         })
     }
 
-    /// The signals at amplitude scale `u`, each starting at its cycle-start
-    /// voltage.
-    pub fn at(&self, u: f64) -> Vec<SampledSignal> {
-        let n = self.amplitude.len();
-        let mix: Vec<(usize, f64)> = if n == 1 {
-            vec![(0, u / self.amplitude[0])]
-        } else {
-            let k = self.amplitude.partition_point(|&a| a <= u).clamp(1, n - 1);
-            let (a0, a1) = (self.amplitude[k - 1], self.amplitude[k]);
-            let w = (u - a0) / (a1 - a0);
-            vec![(k - 1, 1.0 - w), (k, w)]
-        };
+    /// The signals at amplitude scale `u`, each starting at `start` V
+    /// (one per signal; the scene's own drive starts at [`Self::start`]).
+    pub fn at(&self, u: f64, start: &[f64]) -> Vec<SampledSignal> {
+        let mix = self.weights(u);
         (0..self.start.len())
             .map(|i| {
                 let len = self.signals[0][i].values.len();
                 let mut values: Vec<f64> = (0..len)
-                    .map(|j| mix.iter().map(|&(k, w)| w * self.signals[k][i].values[j]).sum())
+                    .map(|j| {
+                        mix.iter()
+                            .map(|&(k, w)| w * self.signals[k][i].values[j])
+                            .sum()
+                    })
                     .collect();
-                let shift = self.start[i] - values[0];
+                let shift = start[i] - values[0];
                 values.iter_mut().for_each(|v| *v += shift);
                 SampledSignal {
                     period: self.signals[0][i].period,
@@ -264,15 +398,61 @@ impl DriveTable {
     }
 }
 
+impl DriveTable {
+    /// The entries `u` is interpolated from, with their weights: within
+    /// the entries of `u`'s sign, linearly between the two about it,
+    /// beyond the largest extrapolated from the last two, and below the
+    /// smallest the smallest scaled by `u / u_min` (a feedforward is never
+    /// mixed with the reversed drive's).
+    fn weights(&self, u: f64) -> Vec<(usize, f64)> {
+        let n = self.amplitude.len();
+        if n == 1 {
+            return vec![(0, u / self.amplitude[0])];
+        }
+        let side: Vec<usize> = (0..n)
+            .filter(|&k| (self.amplitude[k] >= 0.0) == (u >= 0.0) && self.amplitude[k] != 0.0)
+            .collect();
+        // By magnitude, ascending.
+        let mut side = side;
+        side.sort_by(|&a, &b| self.amplitude[a].abs().total_cmp(&self.amplitude[b].abs()));
+        match side.len() {
+            0 => {
+                // No entry of this sign: the nearest entry scaled.
+                let k = (0..n)
+                    .max_by(|&a, &b| self.amplitude[a].abs().total_cmp(&self.amplitude[b].abs()))
+                    .unwrap_or(0);
+                vec![(k, u / self.amplitude[k])]
+            }
+            1 => vec![(side[0], u / self.amplitude[side[0]])],
+            m => {
+                let a = u.abs();
+                let mag = |k: usize| self.amplitude[side[k]].abs();
+                if a <= mag(0) {
+                    return vec![(side[0], u / self.amplitude[side[0]])];
+                }
+                let j = (1..m).find(|&j| a <= mag(j)).unwrap_or(m - 1);
+                let w = (a - mag(j - 1)) / (mag(j) - mag(j - 1));
+                vec![(side[j - 1], 1.0 - w), (side[j], w)]
+            }
+        }
+    }
+}
+
 /// The nominal plant's open-loop v̄ at each of the plan's
 /// `control.map` amplitude scales (in parallel).
 pub fn amplitude_map(plan: &Plan) -> Result<AmplitudeMap, JobError> {
+    signed_map(plan, 1.0)
+}
+
+/// [`amplitude_map`] at the amplitudes `sign × control.map` (−1: the
+/// reversed drive's map, v̄ < 0).
+pub fn signed_map(plan: &Plan, sign: f64) -> Result<AmplitudeMap, JobError> {
     let nominal = RomPlant::new(plan, &plan.device.nominal)?;
     let points = plan
         .control
         .map
         .par_iter()
-        .map(|&u| Ok((u, nominal.steady_velocity(plan, u)?)))
+        .map(|&u| Ok((sign * u, nominal.steady_velocity(plan, sign * u)?)))
         .collect::<Result<Vec<_>, JobError>>()?;
     Ok(AmplitudeMap::new(points))
 }
@@ -334,7 +514,14 @@ pub fn refine_inverse(plan: &Plan, map: &AmplitudeMap, target: f64) -> Result<In
     let (mut a, mut fa) = (u[k - 1], w[k - 1] - target);
     let (mut c, mut fc) = (u[k], w[k] - target);
     let mut evaluations = 0;
-    let (mut side, mut best) = (0i8, if fa.abs() < fc.abs() { (a, fa) } else { (c, fc) });
+    let (mut side, mut best) = (
+        0i8,
+        if fa.abs() < fc.abs() {
+            (a, fa)
+        } else {
+            (c, fc)
+        },
+    );
     while evaluations < 40 && best.1.abs() > 1e-6 * target.abs() && (c - a).abs() > 1e-12 {
         let m = (a * fc - c * fa) / (fc - fa);
         let fm = nominal.steady_velocity(plan, m)? - target;
@@ -382,9 +569,13 @@ pub struct Stability {
 pub struct Settled {
     plant: RomPlant,
     chain: SensorChain,
-    cycle: usize,
+    clock: Clock,
     fixed: DVector<f64>,
     residual: f64,
+    /// The neutral direction's plant and controller parts, if any.
+    neutral: Option<(Vec<f64>, Vec<f64>)>,
+    /// The perturbation of the observed decay, a fraction of each scale.
+    epsilon: f64,
 }
 
 impl Settled {
@@ -398,28 +589,80 @@ impl Settled {
     ) -> Result<Self, JobError> {
         let mut plant = plant.clone();
         let mut c = controller.clone_box();
-        let mut chain = SensorChain::new(None, 0, plan.control.delay, plan.period(), plant.position());
-        closed_loop::run(&mut plant, c.as_mut(), &mut chain, cycles, |_| {})
+        let mut chain = SensorChain::new(None, 0, plan.control.delay, plant.position());
+        let rec = closed_loop::run(&mut plant, c.as_mut(), &mut chain, cycles, |_| {})
             .map_err(control_error)?;
+        let clock = Clock {
+            cycle: cycles,
+            time: rec.end_time(),
+        };
+        Settled::at(plant, chain, c.as_mut(), clock, None)
+    }
+
+    /// The fixed point of the loop as it stands (`controller` in the
+    /// state that ran it), by Newton's method.
+    /// With `neutral` (plant and controller parts), the map is taken
+    /// modulo that direction ([`StepMap::with_neutral`]) and perturbed by
+    /// 1e-6 of each scale (a scan loop's rate limit is a few nm per
+    /// sample); else by 1e-4.
+    pub fn at(
+        plant: RomPlant,
+        chain: SensorChain,
+        controller: &mut dyn Controller,
+        clock: Clock,
+        neutral: Option<(Vec<f64>, Vec<f64>)>,
+    ) -> Result<Self, JobError> {
         let (mut p, mut q) = (plant.clone(), chain.clone());
-        let mut map = StepMap::new(&mut p, c.as_mut(), &mut q, cycles);
+        let mut map = StepMap::new(&mut p, controller, &mut q, clock);
+        if let Some((a, b)) = &neutral {
+            map = map.with_neutral_parts(a, b);
+        }
         let x = map.current();
         let (fixed, residual) = map.fixed_point(&x, 1e-12).map_err(control_error)?;
         Ok(Settled {
             plant,
             chain,
-            cycle: cycles,
+            clock,
             fixed,
             residual,
+            epsilon: if neutral.is_some() { 1e-6 } else { 1e-4 },
+            neutral,
         })
+    }
+
+    fn map<'a>(
+        &self,
+        p: &'a mut RomPlant,
+        q: &'a mut SensorChain,
+        c: &'a mut dyn Controller,
+    ) -> StepMap<'a> {
+        self.map_with(p, q, c, 1e-6)
+    }
+
+    fn map_with<'a>(
+        &self,
+        p: &'a mut RomPlant,
+        q: &'a mut SensorChain,
+        c: &'a mut dyn Controller,
+        fd_step: f64,
+    ) -> StepMap<'a> {
+        let map = StepMap::new(p, c, q, self.clock).with_fd_step(fd_step);
+        match &self.neutral {
+            Some((a, b)) => map.with_neutral_parts(a, b),
+            None => map,
+        }
     }
 
     /// The step map's multipliers at the fixed point for `controller` (the
     /// same law with any gains: the fixed point does not depend on them).
     pub fn multipliers(&self, controller: &dyn ControllerClone) -> Result<Multipliers, JobError> {
-        let (mut p, mut q, mut c) = (self.plant.clone(), self.chain.clone(), controller.clone_box());
-        let mut map = StepMap::new(&mut p, c.as_mut(), &mut q, self.cycle);
-        Ok(Multipliers::of(&map.jacobian(&self.fixed).map_err(control_error)?))
+        let (mut p, mut q, mut c) = (
+            self.plant.clone(),
+            self.chain.clone(),
+            controller.clone_box(),
+        );
+        let mut map = self.map(&mut p, &mut q, c.as_mut());
+        map.multipliers(&self.fixed).map_err(control_error)
     }
 
     /// The observed decay per cycle of a perturbation of 1e-4 of each
@@ -430,15 +673,36 @@ impl Settled {
         controller: &dyn ControllerClone,
         cycles: usize,
     ) -> Result<(f64, Vec<f64>), JobError> {
-        let (mut p, mut q, mut c) = (self.plant.clone(), self.chain.clone(), controller.clone_box());
-        let mut map = StepMap::new(&mut p, c.as_mut(), &mut q, self.cycle);
-        observed_decay(&mut map, &self.fixed, 1e-4, cycles, 10).map_err(control_error)
+        let (mut p, mut q, mut c) = (
+            self.plant.clone(),
+            self.chain.clone(),
+            controller.clone_box(),
+        );
+        let mut map = self.map(&mut p, &mut q, c.as_mut());
+        observed_decay(&mut map, &self.fixed, self.epsilon, cycles, 10).map_err(control_error)
     }
 
-    /// The stability of `controller` at the fixed point.
+    /// The stability of `controller` at the fixed point. Refused where the
+    /// map is not smooth there: the spectral radius from difference steps
+    /// of 1e-6 and 1e-5 of the scales must agree to 1e-3.
     pub fn stability(&self, controller: &dyn ControllerClone) -> Result<Stability, JobError> {
         let m = self.multipliers(controller)?;
-        let (decay, _) = self.decay(controller, 120)?;
+        let coarse = {
+            let (mut p, mut q, mut c) = (
+                self.plant.clone(),
+                self.chain.clone(),
+                controller.clone_box(),
+            );
+            let mut map = self.map_with(&mut p, &mut q, c.as_mut(), 1e-5);
+            map.multipliers(&self.fixed).map_err(control_error)?
+        };
+        let (a, b) = (m.spectral_radius, coarse.spectral_radius);
+        if (a - b).abs() > 1e-3 * a.max(b) {
+            return Err(JobError::Control(format!(
+                "the step map is not smooth at the fixed point (spectral radius {a:.4} from difference steps of 1e-6 of the scales, {b:.4} from 1e-5): the orbit sits on a stick/slip boundary, where a linear multiplier does not exist"
+            )));
+        }
+        let (decay, _) = self.decay(controller, 400)?;
         Ok(Stability {
             spectral_radius: m.spectral_radius,
             multipliers: m.eigenvalues,
@@ -527,7 +791,7 @@ pub fn critical_gain(settled: &Settled, controller: &VelocityPi) -> Result<Criti
         let mut p = settled.plant.clone();
         let mut q = settled.chain.clone();
         let mut c: Box<dyn Controller> = Box::new(with_ki(1.1 * simulated));
-        let mut map = StepMap::new(&mut p, c.as_mut(), &mut q, settled.cycle);
+        let mut map = StepMap::new(&mut p, c.as_mut(), &mut q, settled.clock);
         let scale = DVector::from_column_slice(map.scale());
         let mut x = &settled.fixed + scale * 1e-4;
         let mut v = Vec::new();
@@ -583,7 +847,6 @@ pub fn run_loop(
         plan.instrument.as_ref(),
         seed,
         plan.control.delay,
-        plan.period(),
         plant.position(),
     );
     closed_loop::run(
@@ -637,8 +900,11 @@ pub struct VelocityReport {
     pub causal_filters: bool,
     /// Sensor samples saturated or clipped (first seed).
     pub saturated: usize,
-    /// The noise-free loop's step map.
-    pub stability: Stability,
+    /// The noise-free loop's step map (`None` where it is not smooth).
+    pub stability: Option<Stability>,
+    /// Why the step map is missing, when it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stability_error: Option<String>,
     /// Where the loop loses stability as ki grows (`--critical-gain`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critical_gain: Option<CriticalGain>,
@@ -659,14 +925,17 @@ pub struct ModeTime {
     pub scan: f64,
     /// Holding.
     pub hold: f64,
+    /// Forced slips.
+    pub slip: f64,
 }
 
-impl From<[f64; 3]> for ModeTime {
-    fn from(t: [f64; 3]) -> Self {
+impl From<[f64; 4]> for ModeTime {
+    fn from(t: [f64; 4]) -> Self {
         ModeTime {
             step: t[0],
             scan: t[1],
             hold: t[2],
+            slip: t[3],
         }
     }
 }
@@ -709,17 +978,20 @@ pub fn velocity_job(
         || plant.steady_velocity(plan, ff),
         || -> Result<_, JobError> {
             let settled = Settled::new(plan, &plant, &controller, c.cycles)?;
-            let stability = settled.stability(&controller)?;
-            let critical = if critical {
-                Some(critical_gain(&settled, &controller)?)
-            } else {
-                None
+            let stability = settled.stability(&controller);
+            let critical = match (&stability, critical) {
+                (Ok(_), true) => Some(critical_gain(&settled, &controller)?),
+                _ => None,
             };
             Ok((stability, critical))
         },
     );
     let open = open?;
     let (stability, critical_gain) = stability?;
+    let (stability, stability_error) = match stability {
+        Ok(s) => (Some(s), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
     let relative = |v: f64| (v - target) / target;
     let seed_runs: Vec<SeedVelocity> = runs
         .iter()
@@ -758,6 +1030,7 @@ pub fn velocity_job(
             .is_some_and(|i| i.video.is_none() && i.filters.iter().any(|f| f.zero_phase)),
         saturated: first.saturated,
         stability,
+        stability_error,
         critical_gain,
         velocity_error_max: (seeds >= 2).then(|| {
             seed_runs
@@ -777,4 +1050,324 @@ fn chain_name(plan: &Plan) -> &'static str {
         Some(i) if i.sensor.is_some() && i.adc.is_some() => "sampled",
         _ => "ideal",
     }
+}
+
+/// `piezostep control --position`: what one closed-loop move reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct PositionReport {
+    /// Scene name.
+    pub scene: String,
+    /// `"rom"`.
+    pub engine: String,
+    /// `"position"`.
+    pub mode: String,
+    /// Target, m from the start.
+    pub target: f64,
+    /// The controller's resolved settings.
+    pub settings: crate::control::position::PositionSettings,
+    /// Mean velocity while stepping (distance stepped over stepping
+    /// time), m/s; first seed.
+    pub mean_velocity: f64,
+    /// True position − target at the end, m; first seed.
+    pub final_error: f64,
+    /// From the start until the true position stays inside the window to
+    /// the end, s (`None`: it never does); first seed.
+    pub settle_time: Option<f64>,
+    /// Whether the true position is inside the window at the end and has
+    /// stayed there at least `hold_time`; first seed.
+    pub in_window: bool,
+    /// How long the true position has stayed inside the window at the end,
+    /// s; first seed.
+    pub held_for: f64,
+    /// Time the window must be held for `in_window`, s.
+    pub hold_time: f64,
+    /// RMS of the true position error over the hold intervals, m; first
+    /// seed.
+    pub hold_error_rms: Option<f64>,
+    /// Time in each mode, s; first seed.
+    pub mode_time: ModeTime,
+    /// The built plant's open-loop steady v̄ at the scene's own drive
+    /// (amplitude 1), m/s.
+    pub open_loop_velocity: f64,
+    /// The open-loop travel time, |target| over `open_loop_velocity`, s.
+    pub open_loop_travel_time: f64,
+    /// The measured position at which the following error stopped the
+    /// move (first seed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault: Option<f64>,
+    /// The measurement chain in the loop.
+    pub chain: String,
+    /// Sensor samples saturated or clipped (first seed).
+    pub saturated: usize,
+    /// The noise-free scan loop's step map at the target.
+    pub stability: Option<Stability>,
+    /// Why the step map is missing, when it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stability_error: Option<String>,
+    /// Each seed's move (with `--seeds N`, N ≥ 2).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub seeds: Vec<SeedMove>,
+    /// 95th percentile of the seeds' settle times, s (`None` if one never
+    /// settled).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settle_time_p95: Option<f64>,
+    /// Largest |final_error| over the seeds, m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_error_max: Option<f64>,
+}
+
+/// One seed's move.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct SeedMove {
+    /// Sensor-noise seed.
+    pub seed: u64,
+    /// Inside the window at the end for at least the hold time.
+    pub in_window: bool,
+    /// True position − target at the end, m.
+    pub final_error: f64,
+    /// Settle time, s.
+    pub settle_time: Option<f64>,
+}
+
+/// How long a settled move must stay in its window (the must-show's
+/// 100 ms), s.
+pub const HOLD_TIME: f64 = 0.1;
+
+/// The figures of a move's record against `target` and `window`.
+#[derive(Clone, Copy, Debug)]
+pub struct MoveFigures {
+    /// True position − target at the end, m.
+    pub final_error: f64,
+    /// Settle time, s.
+    pub settle_time: Option<f64>,
+    /// How long the position has stayed inside at the end, s.
+    pub held_for: f64,
+    /// RMS error over the hold intervals, m.
+    pub hold_error_rms: Option<f64>,
+    /// Distance stepped over stepping time, m/s.
+    pub step_velocity: f64,
+}
+
+impl MoveFigures {
+    /// The figures of `record`: the true position at every interval
+    /// boundary is tested against the window.
+    pub fn of(record: &LoopRecord, target: f64, window: f64) -> Self {
+        let end = record.end_time();
+        let inside = |y: f64| (y - target).abs() <= window;
+        let mut since = inside(record.final_position).then_some(end);
+        for c in record.cycles.iter().rev() {
+            if inside(c.true_position) && since.is_some() {
+                since = Some(c.time);
+            } else {
+                break;
+            }
+        }
+        let (mut sq, mut th, mut dist, mut ts) = (0.0, 0.0, 0.0, 0.0);
+        for c in &record.cycles {
+            match c.mode {
+                Mode::Hold => {
+                    sq += (c.true_position - target).powi(2) * c.duration;
+                    th += c.duration;
+                }
+                Mode::Step => {
+                    dist += c.mean_velocity * c.duration;
+                    ts += c.duration;
+                }
+                _ => {}
+            }
+        }
+        MoveFigures {
+            final_error: record.final_position - target,
+            settle_time: since,
+            held_for: since.map_or(0.0, |s| end - s),
+            hold_error_rms: (th > 0.0).then(|| (sq / th).sqrt()),
+            step_velocity: if ts > 0.0 { dist / ts } else { 0.0 },
+        }
+    }
+}
+
+/// The position controller of a plan for a move to `target` m, its
+/// defaults resolved against the nominal maps.
+pub fn position_controller(
+    plan: &Plan,
+    target: f64,
+    window: f64,
+) -> Result<crate::control::position::PositionController, JobError> {
+    use crate::control::position::{PositionController, PositionSettings};
+    let (forward, backward) = rayon::join(|| signed_map(plan, 1.0), || signed_map(plan, -1.0));
+    let (forward, backward) = (forward?, backward?);
+    let c = &plan.control;
+    let period = plan.period();
+    let scan_stroke = c
+        .scan_stroke
+        .unwrap_or(0.5 * plan.drive.waveform.amplitude());
+    let velocity_limit = c.velocity_limit.unwrap_or(forward.velocity_at(1.0));
+    if !(velocity_limit > 0.0) {
+        return Err(JobError::Engine(format!(
+            "{}: the nominal plant does not step forward at the scene's amplitude (v̄ = {velocity_limit:e} m/s): set control.velocity_limit",
+            plan.source.display()
+        )));
+    }
+    // The acceleration the nominal contacts hold the body at, and the
+    // fastest actuator mode: a scan slower than a_s/(4ω) keeps it stuck.
+    let system = plan.device.nominal.mechanics.system();
+    let all: Vec<usize> = (0..system.contacts.len()).collect();
+    let holding = system.static_limit_at(&all, 0.0) / system.mass;
+    let omega = plan
+        .device
+        .nominal
+        .tips
+        .iter()
+        .map(|t| t.omega)
+        .fold(0.0, f64::max);
+    let scan_velocity = c.scan_velocity.unwrap_or(0.25 * holding / omega);
+    let settings = PositionSettings {
+        target,
+        window,
+        dead_band: c.dead_band.unwrap_or(window).max(window),
+        hold_samples: c.hold_samples,
+        sample_time: 1.0 / c.rate,
+        scan_gains: c.scan_gains,
+        scan_stroke,
+        scan_velocity,
+        scan_switch: c.scan_switch.unwrap_or(0.5 * scan_stroke).min(scan_stroke),
+        velocity_limit,
+        acceleration_limit: c
+            .acceleration_limit
+            .unwrap_or(velocity_limit / (4.0 * period)),
+        following_error: c.following_error.unwrap_or(10.0 * velocity_limit * period),
+        recentre: c.recentre.unwrap_or(0.8 * scan_stroke),
+        slip_time: c.slip_time,
+        period,
+        amplitude_limit: c.amplitude_limit,
+    };
+    Ok(PositionController::new(settings, forward, backward))
+}
+
+/// A closed-loop move to `target` m (from the start) inside ±`window` m on
+/// the plan's ROM: `seeds` runs of `control.duration` s in parallel
+/// (sensor seeds `control.seed + i`), and the noise-free scan loop's step
+/// map at the target. Returns the report and the first seed's record.
+pub fn position_job(
+    plan: &Plan,
+    target: f64,
+    window: f64,
+    seeds: usize,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(PositionReport, LoopRecord), JobError> {
+    progress("open-loop maps");
+    let controller = position_controller(plan, target, window)?;
+    let plant = RomPlant::new(plan, &plan.device.built)?.tracking_offset();
+    if !plant.can_scan() {
+        return Err(JobError::Engine(format!(
+            "{}: position control scans with the actuators' slow deflection, which the reduced-order model's prescribed tips cannot (they follow the periodic waveform): use voltage-driven tips (tripod.tip / stage.tip = \"voltage\")",
+            plan.source.display()
+        )));
+    }
+    let c = &plan.control;
+    let duration = c.duration;
+    let max = (duration * c.rate).ceil() as usize + 10;
+    progress("closed-loop moves");
+    let run = |chain: SensorChain, ctl: &crate::control::position::PositionController| {
+        let mut p = plant.clone();
+        let mut k = ctl.clone();
+        let mut chain = chain;
+        let rec = closed_loop::run_until(
+            &mut p,
+            &mut k,
+            &mut chain,
+            Clock::default(),
+            max,
+            |r| r.last().is_some_and(|c| c.time + c.duration >= duration),
+            |_| {},
+        )
+        .map_err(control_error)?;
+        Ok::<_, JobError>((rec, p, chain, k))
+    };
+    let runs = (0..seeds.max(1))
+        .into_par_iter()
+        .map(|i| {
+            let chain = SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
+            run(chain, &controller).map(|(rec, _, _, k)| (rec, k.fault()))
+        })
+        .collect::<Result<Vec<_>, JobError>>()?;
+    progress("step map");
+    let stability = {
+        // The noise-free move, then the scan loop alone at its end.
+        let (rec, mut p, mut chain, k) = run(SensorChain::new(None, 0, c.delay, 0.0), &controller)?;
+        let mut scan = k.scan_only(p.offset());
+        let start = Clock {
+            cycle: rec.cycles.len(),
+            time: rec.end_time(),
+        };
+        let extra =
+            closed_loop::run_until(&mut p, &mut scan, &mut chain, start, 400, |_| false, |_| {})
+                .map_err(control_error)?;
+        let clock = Clock {
+            cycle: start.cycle + extra.cycles.len(),
+            time: extra.end_time(),
+        };
+        let neutral = (p.actuator_shift(), scan.actuator_shift());
+        Settled::at(p, chain, &mut scan, clock, Some(neutral)).and_then(|s| s.stability(&scan))
+    };
+    let (stability, stability_error) = match stability {
+        Ok(s) => (Some(s), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let figures: Vec<MoveFigures> = runs
+        .iter()
+        .map(|(r, _)| MoveFigures::of(r, target, window))
+        .collect();
+    let seed_moves: Vec<SeedMove> = figures
+        .iter()
+        .enumerate()
+        .map(|(i, f)| SeedMove {
+            seed: c.seed + i as u64,
+            in_window: f.held_for >= HOLD_TIME,
+            final_error: f.final_error,
+            settle_time: f.settle_time,
+        })
+        .collect();
+    let p95 = {
+        let mut t: Option<Vec<f64>> = figures.iter().map(|f| f.settle_time).collect();
+        t.as_mut().map(|t| {
+            t.sort_by(f64::total_cmp);
+            let k = ((0.95 * t.len() as f64).ceil() as usize).clamp(1, t.len());
+            t[k - 1]
+        })
+    };
+    let f0 = figures[0];
+    let (first, fault) = runs.into_iter().next().expect("one run");
+    let open = plant.steady_velocity(plan, target.signum())?;
+    let report = PositionReport {
+        scene: plan.name.clone(),
+        engine: "rom".into(),
+        mode: "position".into(),
+        target,
+        settings: controller.settings().clone(),
+        mean_velocity: f0.step_velocity,
+        final_error: f0.final_error,
+        settle_time: f0.settle_time,
+        in_window: f0.held_for >= HOLD_TIME,
+        held_for: f0.held_for,
+        hold_time: HOLD_TIME,
+        hold_error_rms: f0.hold_error_rms,
+        mode_time: first.mode_time().into(),
+        open_loop_velocity: open,
+        open_loop_travel_time: (target / open).abs(),
+        fault,
+        chain: chain_name(plan).into(),
+        saturated: first.saturated,
+        stability,
+        stability_error,
+        settle_time_p95: (seeds >= 2).then_some(p95).flatten(),
+        final_error_max: (seeds >= 2).then(|| {
+            seed_moves
+                .iter()
+                .map(|s| s.final_error.abs())
+                .fold(0.0, f64::max)
+        }),
+        seeds: if seeds >= 2 { seed_moves } else { Vec::new() },
+    };
+    Ok((report, first))
 }

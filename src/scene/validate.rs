@@ -253,12 +253,13 @@ impl Scene {
                 })?;
         }
         if let Some(k) = &self.control {
-            k.check().map_err(|e| SceneError::Invalid {
-                path: path.to_path_buf(),
-                key: e.key,
-                value: e.value,
-                allowed: e.allowed,
-            })?;
+            k.check(1.0 / d.frequency)
+                .map_err(|e| SceneError::Invalid {
+                    path: path.to_path_buf(),
+                    key: e.key,
+                    value: e.value,
+                    allowed: e.allowed,
+                })?;
         }
         if let Some(r) = &self.release {
             c.check(
