@@ -822,3 +822,52 @@ fn json_leaves(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
         _ => out.push(at),
     }
 }
+
+proptest! {
+    #![proptest_config(config(12))]
+
+    #[test]
+    fn control_targets_and_keys_are_run_or_rejected_by_name(
+        target in prop_oneof![
+            spec_number().prop_map(|v| ("--velocity", v)),
+            spec_number().prop_map(|v| ("--position", v)),
+            Just(("--velocity", "0.02".to_string())),
+        ],
+        window in prop_oneof![Just(None), spec_number().prop_map(Some)],
+        seeds in prop_oneof![Just("1".to_string()), Just("0".to_string()), Just("2".to_string()), spec_number()],
+        key in prop_oneof![
+            Just(None),
+            Just(Some("control.ki")),
+            Just(Some("control.map")),
+            Just(Some("control.rate")),
+            Just(Some("control.delay")),
+            Just(Some("control.cycles")),
+        ],
+        value in spec_number(),
+    ) {
+        // `control` on the kinematic tripod (its position control is
+        // refused by name: prescribed tips cannot scan), cheap where a case
+        // runs: 20 cycles.
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let scene = repo().join("scenes/tripod.toml");
+        let mut args = vec![
+            "control".to_string(), scene.display().to_string(),
+            format!("{}={}", target.0, target.1), format!("--seeds={seeds}"),
+            "--set".into(), "control.cycles=20".into(),
+        ];
+        args.extend(window.map(|w| format!("--window={w}")));
+        if let Some(k) = key {
+            args.extend(["--set".to_string(), format!("{k}={value}")]);
+        }
+        args.extend(["--quiet", "--out"].map(String::from));
+        args.push(out.display().to_string());
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = piezostep(&args);
+        let mut names: Vec<String> = [target.0, "--window", "--seeds", "tripod.toml", "control.map"]
+            .map(String::from)
+            .to_vec();
+        names.extend(key.map(String::from));
+        judge(&o, "", &names, &out)?;
+    }
+}

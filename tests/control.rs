@@ -124,7 +124,7 @@ fn velocity_control_holds_15_mm_s_under_plant_errors() {
         // The loop is stable, and the step map says how fast it converges
         // (measured: ρ 0.9554, 0.9914, 0.9408 against observed decays
         // 0.9552, 0.9914, 0.9408).
-        let s = r.stability.as_ref().expect("a smooth step map");
+        let s = r.run.stability.as_ref().expect("a smooth step map");
         assert!(s.spectral_radius < 1.0, "{set}: {s:?}");
         assert!(
             (s.spectral_radius - s.observed_decay).abs() < 0.02,

@@ -72,19 +72,9 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
                 "--window {window}: a finite window > 0 m is allowed"
             )));
         }
-        let (report, record) =
-            position_job(&plan, target, window, args.seeds, &stage).map_err(failure)?;
+        let job = position_job(&plan, target, window, args.seeds, &stage).map_err(failure)?;
         spinner.finish_and_clear();
-        super::create_dir(&dir)?;
-        let json = serde_json::to_string_pretty(&report).expect("report serializes");
-        let mut written = write_common(&dir, &json, &record)?;
-        written.extend(position_figure(&dir, &report, &record)?);
-        if args.scene.json {
-            println!("{json}");
-        } else {
-            print_position(&report, &written);
-        }
-        return Ok(());
+        return finish(args, &dir, job, position_figure, print_position);
     }
     let Some(target) = args.velocity.or(plan.control.velocity) else {
         return Err(bad(format!(
@@ -97,18 +87,30 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
             "--velocity {target}: a finite, non-zero velocity in m/s is allowed"
         )));
     }
-    let (report, record) =
+    let job =
         velocity_job(&plan, target, args.seeds, args.critical_gain, &stage).map_err(failure)?;
     spinner.finish_and_clear();
-    super::create_dir(&dir)?;
+    finish(args, &dir, job, velocity_figure, print_summary)
+}
+
+/// Write a job's report, table and figure into `dir`, then print the JSON
+/// (`--json`) or the summary.
+fn finish<R: serde::Serialize>(
+    args: &ControlArgs,
+    dir: &Path,
+    (report, record): (R, LoopRecord),
+    figure: impl FnOnce(&Path, &R, &LoopRecord) -> Result<Vec<PathBuf>, Failure>,
+    print: impl FnOnce(&R, &[PathBuf]),
+) -> Result<(), Failure> {
+    super::create_dir(dir)?;
     let json = serde_json::to_string_pretty(&report).expect("report serializes");
-    let mut written = write_common(&dir, &json, &record)?;
-    written.extend(velocity_figure(&dir, &report, &record)?);
+    let mut written = write_common(dir, &json, &record)?;
+    written.extend(figure(dir, &report, &record)?);
     if args.scene.json {
         println!("{json}");
-        return Ok(());
+    } else {
+        print(&report, &written);
     }
-    print_summary(&report, &written);
     Ok(())
 }
 
@@ -206,7 +208,7 @@ fn velocity_figure(
         &dir.join("control"),
         &format!(
             "{}: velocity control at {:.3} mm/s",
-            report.scene,
+            report.run.scene,
             target * 1e3
         ),
         &panels,
@@ -312,7 +314,7 @@ fn position_figure(
         &dir.join("control"),
         &format!(
             "{}: a {:.3} µm move into ±{:.1} nm",
-            report.scene,
+            report.run.scene,
             target * 1e6,
             w * 1e9
         ),
@@ -324,7 +326,7 @@ fn position_figure(
 fn print_position(r: &PositionReport, written: &[PathBuf]) {
     println!(
         "piezostep control — {} (position, {} engine, {} chain)",
-        r.scene, r.engine, r.chain
+        r.run.scene, r.run.engine, r.run.chain
     );
     let settle = r
         .settle_time
@@ -345,12 +347,12 @@ fn print_position(r: &PositionReport, written: &[PathBuf]) {
         "  open-loop travel {:.2} ms; stepping at {} ; modes: step {:.1} ms, scan {:.1} ms, hold {:.1} ms, slip {:.2} ms",
         r.open_loop_travel_time * 1e3,
         mm_s(r.mean_velocity),
-        r.mode_time.step * 1e3,
-        r.mode_time.scan * 1e3,
-        r.mode_time.hold * 1e3,
-        r.mode_time.slip * 1e3
+        r.run.mode_time.step * 1e3,
+        r.run.mode_time.scan * 1e3,
+        r.run.mode_time.hold * 1e3,
+        r.run.mode_time.slip * 1e3
     );
-    match (&r.stability, &r.stability_error) {
+    match (&r.run.stability, &r.run.stability_error) {
         (Some(s), _) => println!(
             "  scan loop step map: spectral radius {:.4}, observed decay {:.4} per sample",
             s.spectral_radius, s.observed_decay
@@ -379,7 +381,7 @@ fn print_position(r: &PositionReport, written: &[PathBuf]) {
 fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
     println!(
         "piezostep control — {} (velocity, {} engine, {} chain, {} cycles)",
-        r.scene, r.engine, r.chain, r.cycles
+        r.run.scene, r.run.engine, r.run.chain, r.cycles
     );
     println!(
         "  command {}   closed loop {} ({:+.3} %)   open loop {} ({:+.2} %)",
@@ -393,7 +395,7 @@ fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
         "  feedforward amplitude {:.4}, final {:.4}; gains kp {} ki {}",
         r.feedforward_amplitude, r.final_amplitude, r.gains.kp, r.gains.ki
     );
-    match (&r.stability, &r.stability_error) {
+    match (&r.run.stability, &r.run.stability_error) {
         (Some(s), _) => println!(
             "  step map: spectral radius {:.4}, observed decay {:.4} per cycle",
             s.spectral_radius, s.observed_decay
@@ -416,10 +418,10 @@ fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
             }
         );
     }
-    if r.saturated > 0 {
+    if r.run.saturated > 0 {
         println!(
             "  WARNING: {} sensor samples saturated or clipped: the loop was blind there",
-            r.saturated
+            r.run.saturated
         );
     }
     if let Some(m) = r.velocity_error_max {

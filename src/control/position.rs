@@ -341,11 +341,14 @@ mod tests {
             let r = errors[k] / errors[k - 1];
             assert!((r - 0.6).abs() < 1e-9, "sample {k}: ratio {r}");
         }
-        let hold = modes.iter().position(|&m| m == Mode::Hold).unwrap();
-        assert!(errors[hold - 5..hold].iter().all(|e| e.abs() <= 5e-9));
-        // Held at 1 µm > recentre: one slip, then scanning corrects the
-        // error it left (the body did not move) from the centred actuator.
-        assert!(modes[hold..].contains(&Mode::Slip));
+        // Inside the window for `hold_samples`, the controller holds; held
+        // at 1 µm > recentre, its first hold update is a slip (the body
+        // stays), then scanning from the centred actuator finds the error
+        // unchanged, inside the window, and holds at a small deflection.
+        let slip = modes.iter().position(|&m| m == Mode::Slip).unwrap();
+        assert!(errors[slip - 5..slip].iter().all(|e| e.abs() <= 5e-9));
+        assert!(modes[slip + 1..].contains(&Mode::Hold));
+        assert!(c.offset.abs() < 1e-8, "held at {}", c.offset);
         assert!(errors.last().unwrap().abs() < 5e-9);
     }
 }

@@ -859,15 +859,66 @@ pub fn run_loop(
     .map_err(control_error)
 }
 
-/// `piezostep control --velocity`: what one velocity hold reports.
+/// What every closed-loop run reports, velocity or position.
 #[derive(Clone, Debug, Serialize)]
-pub struct VelocityReport {
+pub struct LoopSummary {
     /// Scene name.
     pub scene: String,
     /// `"rom"`.
     pub engine: String,
-    /// `"velocity"`.
+    /// `"velocity"` or `"position"`.
     pub mode: String,
+    /// Time in each mode, s (first seed).
+    pub mode_time: ModeTime,
+    /// The measurement chain in the loop: `ideal`, `sampled` or `video`.
+    pub chain: String,
+    /// Whether a zero-phase filter of the scene was run causally.
+    pub causal_filters: bool,
+    /// Sensor samples saturated or clipped (first seed).
+    pub saturated: usize,
+    /// The noise-free loop's step map (`None` where it is not smooth).
+    pub stability: Option<Stability>,
+    /// Why the step map is missing, when it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stability_error: Option<String>,
+}
+
+impl LoopSummary {
+    /// The summary of `plan`'s run `first` in `mode`, with its step map's
+    /// outcome.
+    fn new(
+        plan: &Plan,
+        mode: &str,
+        first: &LoopRecord,
+        stability: Result<Stability, JobError>,
+    ) -> Self {
+        let (stability, stability_error) = match stability {
+            Ok(s) => (Some(s), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        LoopSummary {
+            scene: plan.name.clone(),
+            engine: "rom".into(),
+            mode: mode.into(),
+            mode_time: first.mode_time().into(),
+            chain: chain_name(plan).into(),
+            causal_filters: plan
+                .instrument
+                .as_ref()
+                .is_some_and(|i| i.video.is_none() && i.filters.iter().any(|f| f.zero_phase)),
+            saturated: first.saturated,
+            stability,
+            stability_error,
+        }
+    }
+}
+
+/// `piezostep control --velocity`: what one velocity hold reports.
+#[derive(Clone, Debug, Serialize)]
+pub struct VelocityReport {
+    /// Scene, engine, mode, chain, the step map.
+    #[serde(flatten)]
+    pub run: LoopSummary,
     /// Commanded mean velocity, m/s.
     pub target_velocity: f64,
     /// Closed-loop mean velocity over the last `control.average_cycles`
@@ -892,19 +943,6 @@ pub struct VelocityReport {
     pub gains: VelocityGains,
     /// Drive cycles run.
     pub cycles: usize,
-    /// Time in each mode, s.
-    pub mode_time: ModeTime,
-    /// The measurement chain in the loop: `ideal`, `sampled` or `video`.
-    pub chain: String,
-    /// Whether a zero-phase filter of the scene was run causally.
-    pub causal_filters: bool,
-    /// Sensor samples saturated or clipped (first seed).
-    pub saturated: usize,
-    /// The noise-free loop's step map (`None` where it is not smooth).
-    pub stability: Option<Stability>,
-    /// Why the step map is missing, when it is.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub stability_error: Option<String>,
     /// Where the loop loses stability as ki grows (`--critical-gain`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub critical_gain: Option<CriticalGain>,
@@ -977,10 +1015,16 @@ pub fn velocity_job(
     let (open, stability) = rayon::join(
         || plant.steady_velocity(plan, ff),
         || -> Result<_, JobError> {
-            let settled = Settled::new(plan, &plant, &controller, c.cycles)?;
-            let stability = settled.stability(&controller);
-            let critical = match (&stability, critical) {
-                (Ok(_), true) => Some(critical_gain(&settled, &controller)?),
+            // Long enough that the chain holds its steady count of pending
+            // readings (one per period of delay).
+            let settle = c.cycles + (c.delay / plan.period()).ceil() as usize + 2;
+            let settled = Settled::new(plan, &plant, &controller, settle);
+            let stability = settled
+                .as_ref()
+                .map_err(|e| JobError::Control(e.to_string()));
+            let stability = stability.and_then(|s| s.stability(&controller));
+            let critical = match (&stability, &settled, critical) {
+                (Ok(_), Ok(s), true) => Some(critical_gain(s, &controller)?),
                 _ => None,
             };
             Ok((stability, critical))
@@ -988,10 +1032,6 @@ pub fn velocity_job(
     );
     let open = open?;
     let (stability, critical_gain) = stability?;
-    let (stability, stability_error) = match stability {
-        Ok(s) => (Some(s), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
     let relative = |v: f64| (v - target) / target;
     let seed_runs: Vec<SeedVelocity> = runs
         .iter()
@@ -1008,9 +1048,7 @@ pub fn velocity_job(
     let first = runs.into_iter().next().expect("at least one run");
     let v = first.mean_velocity(c.average_cycles);
     let report = VelocityReport {
-        scene: plan.name.clone(),
-        engine: "rom".into(),
-        mode: "velocity".into(),
+        run: LoopSummary::new(plan, "velocity", &first, stability),
         target_velocity: target,
         mean_velocity: v,
         velocity_error: relative(v),
@@ -1022,15 +1060,6 @@ pub fn velocity_job(
         map,
         gains: controller.gains(),
         cycles: c.cycles,
-        mode_time: first.mode_time().into(),
-        chain: chain_name(plan).into(),
-        causal_filters: plan
-            .instrument
-            .as_ref()
-            .is_some_and(|i| i.video.is_none() && i.filters.iter().any(|f| f.zero_phase)),
-        saturated: first.saturated,
-        stability,
-        stability_error,
         critical_gain,
         velocity_error_max: (seeds >= 2).then(|| {
             seed_runs
@@ -1055,12 +1084,9 @@ fn chain_name(plan: &Plan) -> &'static str {
 /// `piezostep control --position`: what one closed-loop move reports.
 #[derive(Clone, Debug, Serialize)]
 pub struct PositionReport {
-    /// Scene name.
-    pub scene: String,
-    /// `"rom"`.
-    pub engine: String,
-    /// `"position"`.
-    pub mode: String,
+    /// Scene, engine, mode, chain, the scan loop's step map at the target.
+    #[serde(flatten)]
+    pub run: LoopSummary,
     /// Target, m from the start.
     pub target: f64,
     /// The controller's resolved settings.
@@ -1084,8 +1110,6 @@ pub struct PositionReport {
     /// RMS of the true position error over the hold intervals, m; first
     /// seed.
     pub hold_error_rms: Option<f64>,
-    /// Time in each mode, s; first seed.
-    pub mode_time: ModeTime,
     /// The built plant's open-loop steady v̄ at the scene's own drive
     /// (amplitude 1), m/s.
     pub open_loop_velocity: f64,
@@ -1095,15 +1119,6 @@ pub struct PositionReport {
     /// move (first seed).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fault: Option<f64>,
-    /// The measurement chain in the loop.
-    pub chain: String,
-    /// Sensor samples saturated or clipped (first seed).
-    pub saturated: usize,
-    /// The noise-free scan loop's step map at the target.
-    pub stability: Option<Stability>,
-    /// Why the step map is missing, when it is.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub stability_error: Option<String>,
     /// Each seed's move (with `--seeds N`, N ≥ 2).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub seeds: Vec<SeedMove>,
@@ -1310,10 +1325,6 @@ pub fn position_job(
         let neutral = (p.actuator_shift(), scan.actuator_shift());
         Settled::at(p, chain, &mut scan, clock, Some(neutral)).and_then(|s| s.stability(&scan))
     };
-    let (stability, stability_error) = match stability {
-        Ok(s) => (Some(s), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
     let figures: Vec<MoveFigures> = runs
         .iter()
         .map(|(r, _)| MoveFigures::of(r, target, window))
@@ -1340,9 +1351,7 @@ pub fn position_job(
     let (first, fault) = runs.into_iter().next().expect("one run");
     let open = plant.steady_velocity(plan, target.signum())?;
     let report = PositionReport {
-        scene: plan.name.clone(),
-        engine: "rom".into(),
-        mode: "position".into(),
+        run: LoopSummary::new(plan, "position", &first, stability),
         target,
         settings: controller.settings().clone(),
         mean_velocity: f0.step_velocity,
@@ -1352,14 +1361,9 @@ pub fn position_job(
         held_for: f0.held_for,
         hold_time: HOLD_TIME,
         hold_error_rms: f0.hold_error_rms,
-        mode_time: first.mode_time().into(),
         open_loop_velocity: open,
         open_loop_travel_time: (target / open).abs(),
         fault,
-        chain: chain_name(plan).into(),
-        saturated: first.saturated,
-        stability,
-        stability_error,
         settle_time_p95: (seeds >= 2).then_some(p95).flatten(),
         final_error_max: (seeds >= 2).then(|| {
             seed_moves
