@@ -5,7 +5,7 @@
 use super::{load_plan, mm_s, output_dir, Failure, SceneArgs};
 use crate::control::closed_loop::LoopRecord;
 use crate::control::Mode;
-use crate::job::control::{position_job, velocity_job, PositionReport, VelocityReport};
+use crate::job::control::{position_job, velocity_job, LoopEngine, PositionReport, VelocityReport};
 use crate::study::plot::{series_colour, write_line_figure};
 use std::path::{Path, PathBuf};
 
@@ -35,6 +35,10 @@ pub struct ControlArgs {
     /// parallel.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub seeds: usize,
+    /// The model the loop drives: rom or 3d (the 3-D engine; the maps,
+    /// the feedforward and the step map stay the ROM's).
+    #[arg(long, default_value = "rom")]
+    pub engine: String,
     /// Also find the integral gain at which the loop loses stability, from
     /// the step map and from simulation (a few hundred extra cycles per
     /// bisection step).
@@ -51,6 +55,11 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
             args.seeds
         )));
     }
+    let engine = match args.engine.as_str() {
+        "rom" => LoopEngine::Rom,
+        "3d" => LoopEngine::ThreeD,
+        other => return Err(bad(format!("--engine {other}: allowed are rom and 3d"))),
+    };
     let dir = output_dir(&args.scene, &plan.name)?.join("control");
     let spinner = super::spinner(args.scene.quiet || args.scene.json, "closed loop");
     let stage = |s: &str| spinner.set_message(s.to_string());
@@ -72,7 +81,8 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
                 "--window {window}: a finite window > 0 m is allowed"
             )));
         }
-        let job = position_job(&plan, target, window, args.seeds, &stage).map_err(failure)?;
+        let job =
+            position_job(&plan, target, window, args.seeds, engine, &stage).map_err(failure)?;
         spinner.finish_and_clear();
         return finish(args, &dir, job, position_figure, print_position);
     }
@@ -87,8 +97,15 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
             "--velocity {target}: a finite, non-zero velocity in m/s is allowed"
         )));
     }
-    let job =
-        velocity_job(&plan, target, args.seeds, args.critical_gain, &stage).map_err(failure)?;
+    let job = velocity_job(
+        &plan,
+        target,
+        args.seeds,
+        args.critical_gain,
+        engine,
+        &stage,
+    )
+    .map_err(failure)?;
     spinner.finish_and_clear();
     finish(args, &dir, job, velocity_figure, print_summary)
 }

@@ -94,7 +94,7 @@ pub fn step(
         command.duration = plant.period();
     }
     let finite = command.amplitude.is_finite() && command.offset.is_finite();
-    if !finite || !(command.duration.is_finite() && command.duration > 0.0) {
+    if !(finite && command.duration.is_finite() && command.duration > 0.0) {
         return Err(PlantError(format!(
             "the controller commanded {command:?} at interval {cycle}: a finite amplitude and offset and a duration > 0 s are allowed"
         )));

@@ -19,8 +19,9 @@
 //!   source's proposal (Wilcox & Devasia 2015: velocity by the drive
 //!   amplitude), the inverse of the open-loop v̄(amplitude) map as
 //!   feedforward plus PI on the per-cycle measured velocity;
-//! - [`CyclePlant`]: what the loop drives, one drive cycle at a time (the
-//!   reduced-order device in [`crate::job::control`]);
+//! - [`CyclePlant`]: what the loop drives, one interval at a time (the
+//!   reduced-order device in [`crate::job::control`], the 3-D engine in
+//!   [`crate::engine::plant`]); [`MapPlant`]: one whose state is a vector;
 //! - [`chain::SensorChain`]: the instrument chain as a stream;
 //! - [`closed_loop`]: the loop and its record;
 //! - [`step_map`]: the closed loop's Poincaré map from drive cycle to drive
@@ -197,18 +198,23 @@ pub trait CyclePlant {
     /// carries from the run's start, m (see [`Command::offset`]).
     fn offset(&self) -> f64;
 
+    /// Whether the plant can scan (ramp its actuators' deflection): the
+    /// reduced-order model's voltage-driven tips can; its prescribed tips
+    /// follow the periodic waveform only.
+    fn can_scan(&self) -> bool;
+}
+
+/// A plant whose state is a vector that can be read and set: what the
+/// step map ([`step_map`]) linearises (the reduced-order model; the 3-D
+/// engine's state, a whole Rapier world, is not one).
+pub trait MapPlant: CyclePlant {
     /// The physical state at the current boundary without the position:
     /// body velocity, each modal tip's deflection and velocity, each
     /// signal's voltage offset (SI).
     fn state(&self) -> Vec<f64>;
 
-    /// Set the state (as [`CyclePlant::state`] gives it) and the position.
+    /// Set the state (as [`MapPlant::state`] gives it) and the position.
     fn set_state(&mut self, state: &[f64], position: f64);
-
-    /// Whether the plant can scan (ramp its actuators' deflection): the
-    /// reduced-order model's voltage-driven tips can; its prescribed tips
-    /// follow the periodic waveform only.
-    fn can_scan(&self) -> bool;
 
     /// A scale for each state component (the step map's finite
     /// differences and distances), in the components' units.

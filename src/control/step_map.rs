@@ -26,12 +26,12 @@
 
 use super::chain::SensorChain;
 use super::closed_loop::{step, Clock};
-use super::{Controller, CyclePlant, PlantError};
+use super::{Controller, MapPlant, PlantError};
 use nalgebra::{DMatrix, DVector};
 
 /// The loop frozen at the start of one cycle, for evaluating its map.
 pub struct StepMap<'a> {
-    plant: &'a mut dyn CyclePlant,
+    plant: &'a mut dyn MapPlant,
     controller: &'a mut dyn Controller,
     chain: &'a mut SensorChain,
     /// Where the map is evaluated (times of the chain).
@@ -55,7 +55,7 @@ impl<'a> StepMap<'a> {
     /// The map of the loop as it stands at `clock` (the plant, controller
     /// and chain are used as the evaluation's working copies).
     pub fn new(
-        plant: &'a mut dyn CyclePlant,
+        plant: &'a mut dyn MapPlant,
         controller: &'a mut dyn Controller,
         chain: &'a mut SensorChain,
         clock: Clock,
@@ -117,7 +117,7 @@ impl<'a> StepMap<'a> {
     }
 
     /// [`StepMap::with_neutral`] with the direction given as its plant part
-    /// ([`CyclePlant::state`]'s layout) and its controller part; the body's
+    /// ([`MapPlant::state`]'s layout) and its controller part; the body's
     /// position and the chain's readings do not move along it.
     pub fn with_neutral_parts(self, plant: &[f64], controller: &[f64]) -> Self {
         let [ny, _, _, nq] = self.sizes;
@@ -283,7 +283,8 @@ impl<'a> StepMap<'a> {
             let trial = &x + dz.component_mul(&d);
             let ft = self.apply(&trial)?;
             let r = self.distance(&ft, &trial);
-            if !(r < residual) {
+            // (A NaN residual also stops.)
+            if r.is_nan() || r >= residual {
                 break;
             }
             (x, residual) = (trial, r);

@@ -73,6 +73,14 @@ pub struct TipDynamics {
     pub signal: usize,
 }
 
+/// A closed loop's drive of one interval (see [`TipDrives::set_program`]).
+#[derive(Clone, Debug)]
+struct LoopProgram {
+    origin: f64,
+    volts: Vec<SampledSignal>,
+    cross: Option<Vec<SampledSignal>>,
+}
+
 /// The tips of all actuators during a run.
 #[derive(Clone, Debug)]
 pub struct TipDrives {
@@ -103,6 +111,11 @@ pub struct TipDrives {
     /// Per contact: the sliding direction imposed at a group break-away
     /// (world frame, unit), until the contact slides by itself.
     breakaway: Vec<Option<Vector>>,
+    /// A closed loop's voltages in place of the scene's periodic inputs:
+    /// the time they start at, s, one input per signal (time from that
+    /// start), and each signal's coupled-in cross velocity, m/s, if any.
+    /// `None`: the scene's inputs, with their cross motion.
+    program: Option<LoopProgram>,
 }
 
 /// Solver friction multiplier for the contacts of a sticking group: high
@@ -127,7 +140,25 @@ impl TipDrives {
             snap: Vec::new(),
             switched: Vec::new(),
             breakaway: Vec::new(),
+            program: None,
         }
+    }
+
+    /// Play `volts` (one per signal, time from `origin` s) from now on,
+    /// with the coupled-in cross velocities `cross` (m/s, one per signal;
+    /// `None`: none), instead of the scene's inputs and their cross motion
+    /// (a closed loop's interval, [`super::plant`]).
+    pub fn set_program(
+        &mut self,
+        origin: f64,
+        volts: Vec<SampledSignal>,
+        cross: Option<Vec<SampledSignal>>,
+    ) {
+        self.program = Some(LoopProgram {
+            origin,
+            volts,
+            cross,
+        });
     }
 
     /// Start driving at t = 0 from the settled state: each voltage-driven
@@ -224,14 +255,20 @@ impl TipDrives {
                         tip.restart();
                     }
                 }
-                let s = tip.step(
-                    dt,
-                    dyn_.volts.at(t),
-                    self.forcing[a],
-                    beta,
-                    self.relative_accel[a],
-                );
-                s.v + dyn_.cross.as_ref().map_or(0.0, |c| c[1].at(t))
+                let (volts, cross) = match &self.program {
+                    Some(p) => (
+                        p.volts[dyn_.signal].at(t - p.origin),
+                        p.cross
+                            .as_ref()
+                            .map_or(0.0, |c| c[dyn_.signal].at(t - p.origin)),
+                    ),
+                    None => (
+                        dyn_.volts.at(t),
+                        dyn_.cross.as_ref().map_or(0.0, |c| c[1].at(t)),
+                    ),
+                };
+                let s = tip.step(dt, volts, self.forcing[a], beta, self.relative_accel[a]);
+                s.v + cross
             })
             .collect();
         self.clear_snaps();

@@ -11,7 +11,9 @@
 //!   (`tangent_velocity`) and choose μ_s or μ_k per contact;
 //! - [`contacts`]: the per-contact stick/slip state machine and records;
 //! - [`run`]: the integration settings, the step loop and the time series;
-//! - [`poincare`]: the engine's own Poincaré maps (MODEL §5).
+//! - [`poincare`]: the engine's own Poincaré maps (MODEL §5);
+//! - [`plant`]: the engine driven interval by interval by a closed loop
+//!   ([`crate::control`]).
 //!
 //! The engine reads no TOML: [`EngineSetup`] is filled by [`crate::job`].
 
@@ -19,6 +21,7 @@ pub mod actuation;
 pub mod build;
 pub mod contacts;
 pub mod hooks;
+pub mod plant;
 pub mod poincare;
 pub mod run;
 

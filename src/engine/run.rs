@@ -634,6 +634,22 @@ impl<'a> Stepper<'a> {
         }
     }
 
+    /// The moving body's centre of mass along the device's y axis, m.
+    pub(super) fn position_y(&self) -> f64 {
+        self.world.bodies[self.world.moving].center_of_mass().y
+    }
+
+    /// Play a closed loop's voltages from `origin` s on
+    /// ([`super::actuation::TipDrives::set_program`]).
+    pub(super) fn set_program(
+        &mut self,
+        origin: f64,
+        volts: Vec<crate::piezo::SampledSignal>,
+        cross: Option<Vec<crate::piezo::SampledSignal>>,
+    ) {
+        self.drives.set_program(origin, volts, cross);
+    }
+
     /// The moving body's velocity along the device's y axis, m/s.
     pub(super) fn velocity_y(&self) -> f64 {
         self.world.bodies[self.world.moving].linvel().y

@@ -9,7 +9,8 @@ use crate::control::chain::SensorChain;
 use crate::control::closed_loop::{self, Clock, LoopRecord};
 use crate::control::step_map::{observed_decay, Multipliers, StepMap};
 use crate::control::velocity::{AmplitudeMap, VelocityGains, VelocityPi};
-use crate::control::{Command, Controller, CyclePlant, Mode, PlantError};
+use crate::control::{Command, Controller, CyclePlant, MapPlant, Mode, PlantError};
+use crate::engine::plant::{EnginePlant, Interval, Program};
 use crate::piezo::SampledSignal;
 use crate::plan::{Mechanics, Plan, Plant};
 use crate::rom::dynamic::ContactTip;
@@ -43,7 +44,7 @@ pub struct RomPlant {
     /// voltage change carries the body forward (stacks: +K_DC; the
     /// tripod's body-carried legs: −K_DC).
     carry_gain: Vec<f64>,
-    /// Whether the voltages are part of [`CyclePlant::state`] (a loop that
+    /// Whether the voltages are part of [`MapPlant::state`] (a loop that
     /// scans; a stepping loop keeps them fixed, a neutral direction).
     track_offset: bool,
     scale: Vec<f64>,
@@ -108,7 +109,7 @@ impl RomPlant {
         Ok(p)
     }
 
-    /// The change of [`CyclePlant::state`] that moves the actuators'
+    /// The change of [`MapPlant::state`] that moves the actuators'
     /// deflection by one metre of body motion with the body held: each
     /// modal tip's deflection by ±1 m (its frame's sign), each voltage by
     /// 1 m over its carry gain (with [`RomPlant::tracking_offset`]).
@@ -168,9 +169,16 @@ impl RomPlant {
     /// voltages `volts`.
     fn device_from(&self, u: f64, volts: &[f64]) -> Result<Device, JobError> {
         let mut plant = self.plant.clone();
+        // Prescribed waveforms start their cycles where the voltages do.
+        let phase = self.inputs.as_ref().map_or(0.0, DriveTable::phase);
         match &mut plant.mechanics {
-            Mechanics::Tripod(p) => p.drive = p.drive.scaled(u),
-            Mechanics::Stage(p) => p.drive = p.drive.scaled(u),
+            Mechanics::Tripod(p) => {
+                p.drive = p.drive.scaled(u).with_phase(p.drive.phase() + phase);
+            }
+            Mechanics::Stage(p) => {
+                p.drive = p.drive.scaled(u).with_phase(p.drive.phase() + phase);
+                p.phase = (p.phase + phase).rem_euclid(1.0);
+            }
         }
         let inputs: Option<Vec<VoltageInput>> = self.inputs.as_ref().map(|t| {
             t.at(u, volts)
@@ -270,7 +278,9 @@ impl CyclePlant for RomPlant {
     fn position(&self) -> f64 {
         self.position
     }
+}
 
+impl MapPlant for RomPlant {
     fn state(&self) -> Vec<f64> {
         let volts = if self.track_offset {
             &self.volts[..]
@@ -324,8 +334,20 @@ pub struct DriveTable {
     amplitude: Vec<f64>,
     /// The signals at each.
     signals: Vec<Vec<SampledSignal>>,
-    /// Each signal's voltage at the start of the scene's own drive, V.
+    /// Each signal's voltage at the start of a cycle, V.
     pub start: Vec<f64>,
+    /// Where a cycle starts in the scene's own period, periods.
+    phase: f64,
+}
+
+/// The first sample at which `s` rises through its mean (0 for a constant
+/// signal).
+fn mean_crossing(s: &SampledSignal) -> usize {
+    let n = s.values.len();
+    let mean = s.values.iter().sum::<f64>() / n as f64;
+    (0..n)
+        .find(|&j| s.values[(j + n - 1) % n] < mean && s.values[j] >= mean)
+        .unwrap_or(0)
 }
 
 impl DriveTable {
@@ -352,6 +374,26 @@ impl DriveTable {
                 .collect()
         };
         let one = at(1.0)?;
+        // Cycles start where signal 1 rises through its mean: there every
+        // signal is near its own mean (the stage's second signal, half a
+        // period later, falls through it), so a cycle at any amplitude, of
+        // either sign, spans the voltages about the deflection it starts
+        // at. (Started at the stroke's top, the reversed drive of the lab
+        // stage ran 26 … 52 V, all of it beyond the amplifier's 20 V.)
+        let shift = mean_crossing(&one[0]);
+        let rotate = |signals: Vec<SampledSignal>| -> Vec<SampledSignal> {
+            signals
+                .into_iter()
+                .map(|s| {
+                    let n = s.values.len();
+                    SampledSignal {
+                        period: s.period,
+                        values: (0..n).map(|j| s.values[(j + shift) % n]).collect(),
+                    }
+                })
+                .collect()
+        };
+        let one = rotate(one);
         let start = one.iter().map(|s| s.values[0]).collect();
         let (amplitude, signals) = if method == crate::scene::InputName::InverseFriction {
             // Both directions: a position loop steps back as well.
@@ -360,17 +402,25 @@ impl DriveTable {
             grid.dedup();
             let signals = grid
                 .par_iter()
-                .map(|&u| at(u))
+                .map(|&u| at(u).map(rotate))
                 .collect::<Result<Vec<_>, JobError>>()?;
             (grid, signals)
         } else {
             (vec![1.0], vec![one])
         };
+        let n = signals[0][0].values.len();
         Ok(DriveTable {
             amplitude,
             signals,
             start,
+            phase: shift as f64 / n as f64,
         })
+    }
+
+    /// Where the cycles start in the scene's own period, periods (the
+    /// mechanics' prescribed waveforms are advanced by it too).
+    pub fn phase(&self) -> f64 {
+        self.phase
     }
 
     /// The signals at amplitude scale `u`, each starting at `start` V
@@ -832,6 +882,180 @@ pub fn control_error(e: PlantError) -> JobError {
     JobError::Control(e.0)
 }
 
+/// Which model a closed loop drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LoopEngine {
+    /// The reduced-order model ([`RomPlant`]).
+    Rom,
+    /// The 3-D engine ([`crate::engine::plant::EnginePlant`]).
+    #[serde(rename = "3d")]
+    ThreeD,
+}
+
+impl LoopEngine {
+    /// As reports name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            LoopEngine::Rom => "rom",
+            LoopEngine::ThreeD => "3d",
+        }
+    }
+}
+
+/// The voltages the 3-D engine plays in a closed loop, from the ROM
+/// plant's drive table (the same commands give the same voltages): a step
+/// cycle through the amplifier as built ([`super::actual_inputs`]); a ramp
+/// of the deflection clipped by the amplifier's output limits.
+fn engine_program(plan: &Plan, rom: &RomPlant) -> Result<Program, JobError> {
+    let Some(table) = rom.inputs.clone() else {
+        return Err(JobError::Engine(format!(
+            "{}: the closed loop drives the 3-D engine's voltage-driven tips; this scene's reduced-order tips are prescribed (set tripod.tip / stage.tip = \"voltage\")",
+            plan.source.display()
+        )));
+    };
+    let playback = plan.device.built.playback;
+    let (starts, gains) = (rom.volts_start.clone(), rom.carry_gain.clone());
+    // The stacks couple as built, as in the open-loop 3-D run.
+    let actual = voltage::actuator_plant(&plan.device.built.actuators)?;
+    let coupled = !matches!(actual.coupling, crate::piezo::Coupling::None);
+    Ok(std::sync::Arc::new(move |cmd: &Command, volts: &[f64]| {
+        if cmd.mode == Mode::Step {
+            let inputs: Vec<VoltageInput> = table
+                .at(cmd.amplitude, volts)
+                .into_iter()
+                .map(VoltageInput::Sampled)
+                .collect();
+            let played: Vec<SampledSignal> = super::actual_inputs(&playback, &inputs)
+                .into_iter()
+                .filter_map(|i| match i {
+                    VoltageInput::Sampled(s) => Some(s),
+                    VoltageInput::Continuous(_) => None,
+                })
+                .collect();
+            let cross = coupled.then(|| {
+                actual
+                    .cross_motion(&played)
+                    .into_iter()
+                    .map(|[_, velocity]| velocity)
+                    .collect()
+            });
+            return Ok(Interval {
+                volts: played,
+                cross,
+                end: volts.to_vec(),
+            });
+        }
+        let clip = |v: f64| {
+            playback
+                .amplifier_limit
+                .map_or(v, |[lo, hi]| v.clamp(lo, hi))
+        };
+        let target: Vec<f64> = starts
+            .iter()
+            .zip(&gains)
+            .map(|(v0, k)| v0 + cmd.offset / k)
+            .collect();
+        let signals = volts
+            .iter()
+            .zip(&target)
+            .map(|(&a, &b)| SampledSignal {
+                period: 2.0 * cmd.duration,
+                values: vec![clip(a), clip(b)],
+            })
+            .collect();
+        Ok(Interval {
+            volts: signals,
+            cross: None,
+            end: target,
+        })
+    }))
+}
+
+/// What a closed loop's runs are made on: the ROM plant, or the 3-D
+/// engine's setup and the voltages the loop plays it.
+pub enum PlantSource {
+    /// Copies of this ROM plant.
+    Rom(Box<RomPlant>),
+    /// A fresh, settled engine per run.
+    ThreeD {
+        /// The engine setup.
+        setup: Box<crate::engine::EngineSetup>,
+        /// The loop's voltages.
+        program: Program,
+        /// Each signal's voltage at the start, V.
+        volts_start: Vec<f64>,
+        /// Signal 0's body displacement per volt, m/V.
+        carry_gain: f64,
+        /// Drive period, s.
+        period: f64,
+    },
+}
+
+impl PlantSource {
+    /// The source for `engine`, from the plan's built ROM plant `rom`.
+    pub fn new(plan: &Plan, rom: &RomPlant, engine: LoopEngine) -> Result<Self, JobError> {
+        match engine {
+            LoopEngine::Rom => Ok(PlantSource::Rom(Box::new(rom.clone()))),
+            LoopEngine::ThreeD => {
+                let program = engine_program(plan, rom)?;
+                let setup = super::engine::engine_setup(plan)?;
+                Ok(PlantSource::ThreeD {
+                    setup: Box::new(setup),
+                    program,
+                    volts_start: rom.volts_start.clone(),
+                    carry_gain: rom.carry_gain.first().copied().unwrap_or(1.0),
+                    period: plan.period(),
+                })
+            }
+        }
+    }
+
+    /// A fresh plant: a copy of the ROM plant, or a newly settled engine.
+    pub fn fresh(&self) -> Result<Box<dyn CyclePlant + Send + '_>, JobError> {
+        Ok(match self {
+            PlantSource::Rom(p) => Box::new(p.as_ref().clone()),
+            PlantSource::ThreeD {
+                setup,
+                program,
+                volts_start,
+                carry_gain,
+                period,
+            } => Box::new(
+                EnginePlant::new(
+                    setup,
+                    *period,
+                    volts_start.clone(),
+                    *carry_gain,
+                    program.clone(),
+                )
+                .map_err(control_error)?,
+            ),
+        })
+    }
+
+    /// Run `controller` from a fresh plant with `chain` until `stop`.
+    fn run(
+        &self,
+        controller: &mut dyn Controller,
+        mut chain: SensorChain,
+        max: usize,
+        stop: impl FnMut(&[crate::control::closed_loop::CycleRecord]) -> bool,
+    ) -> Result<LoopRecord, JobError> {
+        let mut plant = self.fresh()?;
+        closed_loop::run_until(
+            plant.as_mut(),
+            controller,
+            &mut chain,
+            Clock::default(),
+            max,
+            stop,
+            |_| {},
+        )
+        .map_err(control_error)
+    }
+}
+
 /// One closed-loop run of `controller` on `plant` with the plan's chain
 /// and `seed`.
 pub fn run_loop(
@@ -864,7 +1088,7 @@ pub fn run_loop(
 pub struct LoopSummary {
     /// Scene name.
     pub scene: String,
-    /// `"rom"`.
+    /// `"rom"` or `"3d"` (the step map is always the ROM's).
     pub engine: String,
     /// `"velocity"` or `"position"`.
     pub mode: String,
@@ -888,6 +1112,7 @@ impl LoopSummary {
     /// outcome.
     fn new(
         plan: &Plan,
+        engine: LoopEngine,
         mode: &str,
         first: &LoopRecord,
         stability: Result<Stability, JobError>,
@@ -898,7 +1123,7 @@ impl LoopSummary {
         };
         LoopSummary {
             scene: plan.name.clone(),
-            engine: "rom".into(),
+            engine: engine.name().into(),
             mode: mode.into(),
             mode_time: first.mode_time().into(),
             chain: chain_name(plan).into(),
@@ -998,6 +1223,7 @@ pub fn velocity_job(
     target: f64,
     seeds: usize,
     critical: bool,
+    engine: LoopEngine,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(VelocityReport, LoopRecord), JobError> {
     progress("open-loop map");
@@ -1006,9 +1232,14 @@ pub fn velocity_job(
     let plant = RomPlant::new(plan, &plan.device.built)?;
     progress("closed loop");
     let c = &plan.control;
+    let source = PlantSource::new(plan, &plant, engine)?;
     let runs = (0..seeds.max(1))
         .into_par_iter()
-        .map(|i| run_loop(plan, &plant, &controller, c.seed + i as u64, |_| {}))
+        .map(|i| {
+            let chain = SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
+            let mut k = controller.clone();
+            source.run(&mut k, chain, c.cycles, |_| false)
+        })
         .collect::<Result<Vec<_>, JobError>>()?;
     progress("open loop, step map");
     let ff = controller.feedforward();
@@ -1048,7 +1279,7 @@ pub fn velocity_job(
     let first = runs.into_iter().next().expect("at least one run");
     let v = first.mean_velocity(c.average_cycles);
     let report = VelocityReport {
-        run: LoopSummary::new(plan, "velocity", &first, stability),
+        run: LoopSummary::new(plan, engine, "velocity", &first, stability),
         target_velocity: target,
         mean_velocity: v,
         velocity_error: relative(v),
@@ -1217,7 +1448,7 @@ pub fn position_controller(
         .scan_stroke
         .unwrap_or(0.5 * plan.drive.waveform.amplitude());
     let velocity_limit = c.velocity_limit.unwrap_or(forward.velocity_at(1.0));
-    if !(velocity_limit > 0.0) {
+    if velocity_limit.is_nan() || velocity_limit <= 0.0 {
         return Err(JobError::Engine(format!(
             "{}: the nominal plant does not step forward at the scene's amplitude (v̄ = {velocity_limit:e} m/s): set control.velocity_limit",
             plan.source.display()
@@ -1268,6 +1499,7 @@ pub fn position_job(
     target: f64,
     window: f64,
     seeds: usize,
+    engine: LoopEngine,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(PositionReport, LoopRecord), JobError> {
     progress("open-loop maps");
@@ -1276,6 +1508,17 @@ pub fn position_job(
     if !plant.can_scan() {
         return Err(JobError::Engine(format!(
             "{}: position control scans with the actuators' slow deflection, which the reduced-order model's prescribed tips cannot (they follow the periodic waveform): use voltage-driven tips (tripod.tip / stage.tip = \"voltage\")",
+            plan.source.display()
+        )));
+    }
+    if engine == LoopEngine::ThreeD {
+        // Measured on the lab stage: the 3-D stage follows the stepping
+        // (within 20 % of the ROM at ±0.5 amplitude) and holds still under a
+        // held deflection after steps, but after a few hundred scan samples
+        // it runs away on its own (0.5 mm/s with the voltages held), which
+        // no friction law allows: a co-simulation fault, not physics.
+        return Err(JobError::Engine(format!(
+            "{}: position control on the 3-D engine (--engine 3d) is not available yet: in the scan phase the engine's stage runs away under held voltages (a co-simulation fault under investigation, docs/control.md); use --engine rom, or --velocity with --engine 3d",
             plan.source.display()
         )));
     }
@@ -1299,11 +1542,17 @@ pub fn position_job(
         .map_err(control_error)?;
         Ok::<_, JobError>((rec, p, chain, k))
     };
+    let source = PlantSource::new(plan, &plant, engine)?;
+    let ends = |r: &[crate::control::closed_loop::CycleRecord]| {
+        r.last().is_some_and(|c| c.time + c.duration >= duration)
+    };
     let runs = (0..seeds.max(1))
         .into_par_iter()
         .map(|i| {
             let chain = SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
-            run(chain, &controller).map(|(rec, _, _, k)| (rec, k.fault()))
+            let mut k = controller.clone();
+            let rec = source.run(&mut k, chain, max, ends)?;
+            Ok((rec, k.fault()))
         })
         .collect::<Result<Vec<_>, JobError>>()?;
     progress("step map");
@@ -1351,7 +1600,7 @@ pub fn position_job(
     let (first, fault) = runs.into_iter().next().expect("one run");
     let open = plant.steady_velocity(plan, target.signum())?;
     let report = PositionReport {
-        run: LoopSummary::new(plan, "position", &first, stability),
+        run: LoopSummary::new(plan, engine, "position", &first, stability),
         target,
         settings: controller.settings().clone(),
         mean_velocity: f0.step_velocity,
