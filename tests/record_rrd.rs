@@ -500,3 +500,58 @@ fn continuation_recording_has_the_diagram() {
     });
     check(&spec, dir.path());
 }
+
+#[test]
+fn control_recording_has_the_loop() {
+    // A 2 µm closed-loop move on the lab stage (ROM, its sensor chain in
+    // the loop): position, error, commands and the mode lane, each series
+    // equal to control.csv's column on the intervals' start times.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("stage");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"))
+        .args([
+            "control",
+            scene_path("lab/stage.toml").to_str().unwrap(),
+            "--position",
+            "2e-6",
+            "--set",
+            "control.duration=0.05",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .expect("binary runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rrd = out.join("control/control.rrd");
+    let csv = out.join("control/control.csv");
+    assert!(
+        rrd.is_file(),
+        "control writes DIR/control/control.rrd by default"
+    );
+    let mut entities: BTreeMap<String, Value> = BTreeMap::new();
+    for e in [
+        "/plots/position/true",
+        "/plots/position/measured",
+        "/plots/position/target",
+        "/plots/error/true",
+        "/plots/command/amplitude",
+        "/plots/command/deflection",
+    ] {
+        entities.insert(e.into(), components(&["Scalars:scalars"]));
+    }
+    entities.insert("/states/mode".into(), components(&["StateChange:state"]));
+    entities.insert("/summary".into(), components(&["TextDocument:text"]));
+    let spec = json!({
+        "rrd": rrd.display().to_string(),
+        "entities": entities,
+        "series": [
+            series("/plots/position/true".into(), &csv, "true_position_m", None),
+            series("/plots/position/measured".into(), &csv, "measured_position_m", None),
+            series("/plots/command/amplitude".into(), &csv, "amplitude", None),
+            series("/plots/command/deflection".into(), &csv, "offset_m", None),
+        ],
+        "min_rows": 100,
+    });
+    check(&spec, dir.path());
+}

@@ -2,10 +2,11 @@
 //! velocity hold or move on the reduced-order model, with the scene's
 //! instrument chain in the loop.
 
-use super::{load_plan, mm_s, output_dir, Failure, SceneArgs};
+use super::{load_plan, mm_s, output_dir, Failure, RecordArgs, SceneArgs};
 use crate::control::closed_loop::LoopRecord;
 use crate::control::Mode;
 use crate::job::control::{position_job, velocity_job, LoopEngine, PositionReport, VelocityReport};
+use crate::record::rerun_log::{self, control::Target, layout};
 use crate::study::plot::{series_colour, write_line_figure};
 use std::path::{Path, PathBuf};
 
@@ -15,6 +16,9 @@ pub struct ControlArgs {
     /// Scene and output options.
     #[command(flatten)]
     pub scene: SceneArgs,
+    /// Recording options (OUT/control/control.rrd).
+    #[command(flatten)]
+    pub record: RecordArgs,
     /// Hold this mean velocity, m/s [default: the scene's control.velocity].
     #[arg(
         long,
@@ -84,7 +88,14 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
         let job =
             position_job(&plan, target, window, args.seeds, engine, &stage).map_err(failure)?;
         spinner.finish_and_clear();
-        return finish(args, &dir, job, position_figure, print_position);
+        return finish(
+            args,
+            &dir,
+            job,
+            Target::Position(target),
+            position_figure,
+            print_position,
+        );
     }
     let Some(target) = args.velocity.or(plan.control.velocity) else {
         return Err(bad(format!(
@@ -107,15 +118,23 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
     )
     .map_err(failure)?;
     spinner.finish_and_clear();
-    finish(args, &dir, job, velocity_figure, print_summary)
+    finish(
+        args,
+        &dir,
+        job,
+        Target::Velocity(target),
+        velocity_figure,
+        print_summary,
+    )
 }
 
-/// Write a job's report, table and figure into `dir`, then print the JSON
-/// (`--json`) or the summary.
+/// Write a job's report, table, figure and recording into `dir`, then
+/// print the JSON (`--json`) or the summary.
 fn finish<R: serde::Serialize>(
     args: &ControlArgs,
     dir: &Path,
     (report, record): (R, LoopRecord),
+    target: Target,
     figure: impl FnOnce(&Path, &R, &LoopRecord) -> Result<Vec<PathBuf>, Failure>,
     print: impl FnOnce(&R, &[PathBuf]),
 ) -> Result<(), Failure> {
@@ -123,6 +142,14 @@ fn finish<R: serde::Serialize>(
     let json = serde_json::to_string_pretty(&report).expect("report serializes");
     let mut written = write_common(dir, &json, &record)?;
     written.extend(figure(dir, &report, &record)?);
+    let destination = args.record.destination(dir, "control");
+    let layout = layout::control_layout(matches!(target, Target::Position(_)));
+    if let Some(rec) = rerun_log::open(&destination, "control", layout)? {
+        let summary = format!("# piezostep control\n\n```json\n{json}\n```\n");
+        rerun_log::log_control(&rec, &record, target, &summary)?;
+        rerun_log::close(rec)?;
+        written.extend(destination.file);
+    }
     if args.scene.json {
         println!("{json}");
     } else {
@@ -143,7 +170,7 @@ fn write_common(dir: &Path, json: &str, record: &LoopRecord) -> Result<Vec<PathB
     let mut w = csv::Writer::from_path(&csv_path).map_err(fail)?;
     w.write_record([
         "interval",
-        "time_s",
+        "t",
         "duration_s",
         "true_position_m",
         "measured_position_m",

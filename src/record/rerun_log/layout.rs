@@ -77,6 +77,36 @@ pub fn rom_layout() -> Blueprint {
     ))
 }
 
+/// Layout of a closed-loop run (`piezostep control`): position, the
+/// error (`position`: a move) or the interval velocity, the commands and
+/// the mode lane, beside the summary.
+pub fn control_layout(position: bool) -> Blueprint {
+    let middle = if position {
+        TimeSeriesView::new("True position − target (m)").with_origin("/plots/error")
+    } else {
+        TimeSeriesView::new("Interval mean velocity (m/s)").with_origin("/plots/velocity")
+    };
+    panels(Blueprint::new(
+        Horizontal::new([
+            Vertical::new([
+                TimeSeriesView::new("Position (m)")
+                    .with_origin("/plots/position")
+                    .into(),
+                middle.into(),
+                TimeSeriesView::new("Command: amplitude scale, deflection (m)")
+                    .with_origin("/plots/command")
+                    .into(),
+                StateTimelineView::new("Mode").with_origin("/states").into(),
+            ])
+            .into(),
+            TextDocumentView::new("Summary")
+                .with_origin("/summary")
+                .into(),
+        ])
+        .with_column_shares([0.7, 0.3]),
+    ))
+}
+
 /// Layout of a continuation (`piezostep continue`): the bifurcation
 /// diagram over the summary.
 pub fn diagram_layout() -> Blueprint {

@@ -14,6 +14,7 @@
 //! logging cost and a recording holds exactly the values of the CSV files.
 
 mod columns;
+pub mod control;
 pub mod diagram;
 pub mod engine;
 mod geometry;
@@ -21,6 +22,7 @@ pub mod layout;
 mod results;
 pub mod rom;
 
+pub use control::log_control;
 pub use diagram::log_diagram;
 pub use engine::log_engine_report;
 pub use rom::log_rom_report;
