@@ -508,20 +508,18 @@ fn control_recording_has_the_loop() {
     // equal to control.csv's column on the intervals' start times.
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("stage");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_piezostep"))
-        .args([
-            "control",
-            scene_path("lab/stage.toml").to_str().unwrap(),
-            "--position",
-            "2e-6",
-            "--set",
-            "control.duration=0.05",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .expect("binary runs");
+    let scene = scene_path("lab/stage.toml");
+    let o = piezostep(&[
+        "control",
+        scene.to_str().unwrap(),
+        "--position",
+        "2e-6",
+        "--set",
+        "control.duration=0.05",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rrd = out.join("control/control.rrd");
     let csv = out.join("control/control.csv");
