@@ -59,15 +59,9 @@ pub struct CalibrateArgs {
     /// relative to it), e.g. scenes/lab/tripod.toml.
     #[arg(long, value_name = "FILE")]
     pub write_scene: Option<PathBuf>,
-    /// Output directory [default: out/calibrate/EXPERIMENT_NAME].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print only the JSON result.
-    #[arg(long)]
-    pub json: bool,
-    /// No progress spinner.
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// Output and progress options.
+    #[command(flatten)]
+    pub output: super::OutputArgs,
 }
 
 /// `--global`.
@@ -140,9 +134,10 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         },
         profile: args.profile,
     };
-    let spinner = super::spinner(args.quiet || args.json, "calibrating");
+    let spinner = super::spinner(args.output.quiet || args.output.json, "calibrating");
     let cal = calibrate(&exp, &opts).map_err(super::in_file(&args.experiment))?;
     let dir = args
+        .output
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/calibrate").join(&exp.file.name));
@@ -165,7 +160,7 @@ pub(super) fn run(args: &CalibrateArgs) -> Result<(), Failure> {
         super::write_file(file, calibrated_scene(&exp, &cal, parent)?)?;
         written.push(file.clone());
     }
-    if args.json {
+    if args.output.json {
         let text = std::fs::read_to_string(&written[0])?;
         println!("{text}");
         return Ok(());

@@ -10,7 +10,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let dir = output_dir(args, &name)?;
     let report = run_3d_with_progress(args, &plan)?;
     let (md, c) = write_comparison(&report, &dir)?;
-    if args.json {
+    if args.output.json {
         println!(
             "{}",
             serde_json::to_string_pretty(&c).expect("comparison serializes")

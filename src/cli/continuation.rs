@@ -149,7 +149,7 @@ pub(super) fn run(c: &ContinueArgs) -> Result<(), Failure> {
         crate::study::continuation::SceneFamily::new(scene.clone(), &args.scene, &key, lo)
             .and_then(|f| f.scene_at(hi).map(|_| ()));
     family_check.map_err(|e| super::naming(&args.scene, e.into()))?;
-    let spinner = super::spinner(args.quiet || args.json, "continuing");
+    let spinner = super::spinner(args.output.quiet || args.output.json, "continuing");
     let points = std::sync::atomic::AtomicUsize::new(0);
     let tick = || {
         let n = points.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -159,7 +159,7 @@ pub(super) fn run(c: &ContinueArgs) -> Result<(), Failure> {
         .map_err(super::job_failure(&args.scene, &plan))?;
     spinner.finish_and_clear();
     let r = report(&diagram, &opts, unsettled);
-    let dir = args.out.clone().unwrap_or_else(|| {
+    let dir = args.output.out.clone().unwrap_or_else(|| {
         std::path::PathBuf::from("out")
             .join(&plan.name)
             .join("continue")
@@ -177,7 +177,7 @@ pub(super) fn run(c: &ContinueArgs) -> Result<(), Failure> {
         crate::record::rerun_log::close(rec)?;
         files.extend(dest.file);
     }
-    if args.json {
+    if args.output.json {
         println!(
             "{}",
             std::fs::read_to_string(dir.join("continuation.json"))?

@@ -65,7 +65,10 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
         other => return Err(bad(format!("--engine {other}: allowed are rom and 3d"))),
     };
     let dir = output_dir(&args.scene, &plan.name)?.join("control");
-    let spinner = super::spinner(args.scene.quiet || args.scene.json, "closed loop");
+    let spinner = super::spinner(
+        args.scene.output.quiet || args.scene.output.json,
+        "closed loop",
+    );
     let stage = |s: &str| spinner.set_message(s.to_string());
     let failure = super::job_failure(&args.scene.scene, &plan);
     let position = args.position.or(if args.velocity.is_some() {
@@ -150,7 +153,7 @@ fn finish<R: serde::Serialize>(
         rerun_log::close(rec)?;
         written.extend(destination.file);
     }
-    if args.scene.json {
+    if args.scene.output.json {
         println!("{json}");
     } else {
         print(&report, &written);

@@ -23,15 +23,9 @@ pub struct ExplainArgs {
     /// Bisections of the bracket the scan finds.
     #[arg(long, default_value_t = 6)]
     pub refine: usize,
-    /// Output directory [default: out/explain/<experiment>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print only the JSON report.
-    #[arg(long)]
-    pub json: bool,
-    /// No progress spinner.
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// Output and progress options.
+    #[command(flatten)]
+    pub output: super::OutputArgs,
 }
 
 pub(super) fn run(args: &ExplainArgs) -> Result<(), Failure> {
@@ -54,15 +48,19 @@ pub(super) fn run(args: &ExplainArgs) -> Result<(), Failure> {
         scan_points: args.scan_points,
         refine: args.refine,
     };
-    let spinner = super::spinner(args.quiet || args.json, "sizing the candidates");
+    let spinner = super::spinner(
+        args.output.quiet || args.output.json,
+        "sizing the candidates",
+    );
     let x = explain(&exp, &opts).map_err(super::in_file(&args.experiment))?;
     spinner.finish_and_clear();
     let dir = args
+        .output
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/explain").join(&exp.file.name));
     let written = write_explanation(&x, &dir)?;
-    if args.json {
+    if args.output.json {
         println!("{}", std::fs::read_to_string(&written[0])?);
         return Ok(());
     }

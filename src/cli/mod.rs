@@ -40,13 +40,22 @@ pub struct SceneArgs {
     /// Override a scene value, e.g. --set drive.frequency=250 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
-    /// Output directory [default: out/SCENE_NAME].
+    /// Output and progress options.
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// Where results go and what is printed, for every command that reads a
+/// scene or an experiment.
+#[derive(Debug, clap::Args)]
+pub struct OutputArgs {
+    /// Output directory [default: out/SCENE_NAME, or out/COMMAND/EXPERIMENT_NAME].
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Print only the JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
-    /// No progress bar.
+    /// No progress bar or spinner.
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -337,7 +346,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
 
 /// A progress bar on stderr (hidden with `--quiet`, `--json` or no terminal).
 fn progress_bar(args: &SceneArgs, len: u64) -> indicatif::ProgressBar {
-    if args.quiet || args.json {
+    if args.output.quiet || args.output.json {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(len);
@@ -419,6 +428,7 @@ fn job_failure<'a>(
 /// Output directory of a run, created.
 fn output_dir(args: &SceneArgs, name: &str) -> Result<PathBuf, Failure> {
     let dir = args
+        .output
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(name));

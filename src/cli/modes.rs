@@ -19,7 +19,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(s).expect("summary serializes");
     let json = dir.join("modes.json");
     super::write_file(&json, &text)?;
-    if args.json {
+    if args.output.json {
         println!("{text}");
         return Ok(());
     }

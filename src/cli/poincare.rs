@@ -58,7 +58,7 @@ pub(super) fn run(args: &SceneArgs, points: Option<usize>) -> Result<(), Failure
     };
     let json = serde_json::to_string_pretty(&summary).expect("summary serializes");
     super::write_file(&dir.join("poincare.json"), &json)?;
-    if args.json {
+    if args.output.json {
         println!("{json}");
     } else {
         println!(

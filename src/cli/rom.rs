@@ -67,7 +67,7 @@ pub(super) fn run(args: &SceneArgs, record: &RecordArgs) -> Result<(), Failure> 
         rerun_log::log_rom_report(&rec, &report, &table, &summary)?;
         rerun_log::close(rec)?;
     }
-    if args.json {
+    if args.output.json {
         println!("{json}");
     } else {
         print_human(&summary, &dir);

@@ -45,7 +45,7 @@ pub(super) fn run(
         rerun_log::log_engine_report(&rec, &report)?;
         rerun_log::close(rec)?;
     }
-    if args.json {
+    if args.output.json {
         println!("{json}");
     } else {
         print_human(&report.summary, &dir);

@@ -53,7 +53,7 @@ pub(super) fn run(args: &SceneArgs) -> Result<(), Failure> {
     let json = serde_json::to_string_pretty(&summary).expect("scan serializes");
     super::write_file(&dir.join("scan.json"), &json)?;
     figure(&scan, &name, &dir)?;
-    if args.json {
+    if args.output.json {
         println!("{json}");
         return Ok(());
     }

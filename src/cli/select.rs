@@ -16,27 +16,25 @@ pub struct SelectArgs {
     /// `extends` made relative to it), e.g. scenes/lab/tripod.toml.
     #[arg(long, value_name = "FILE")]
     pub write_scene: Option<PathBuf>,
-    /// Output directory [default: out/select/<experiment>].
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Print only the JSON report.
-    #[arg(long)]
-    pub json: bool,
-    /// No progress spinner.
-    #[arg(long, short)]
-    pub quiet: bool,
+    /// Output and progress options.
+    #[command(flatten)]
+    pub output: super::OutputArgs,
 }
 
 pub(super) fn run(args: &SelectArgs) -> Result<(), Failure> {
     let exp = Experiment::load(&args.experiment)?;
     let spec = spec(&exp)?;
-    let spinner = super::spinner(args.quiet || args.json, "fitting the variants");
+    let spinner = super::spinner(
+        args.output.quiet || args.output.json,
+        "fitting the variants",
+    );
     let sel = select(&exp, spec, &|name| {
         spinner.set_message(format!("variant: {name}"))
     })
     .map_err(super::in_file(&args.experiment))?;
     spinner.finish_and_clear();
     let dir = args
+        .output
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/select").join(&exp.file.name));
@@ -63,7 +61,7 @@ pub(super) fn run(args: &SelectArgs) -> Result<(), Failure> {
             }
         }
     }
-    if args.json {
+    if args.output.json {
         println!("{}", std::fs::read_to_string(&written[0])?);
         return Ok(());
     }
