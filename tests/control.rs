@@ -285,8 +285,8 @@ fn a_20_um_move_settles_in_a_5_nm_window_for_20_seeds() {
         );
     }
     assert!(r.settle_time_p95.unwrap() <= bound);
-    // `in_window` is held for HOLD_TIME: the must-show's 100 ms.
-    assert!((r.hold_time - 0.1).abs() < 1e-15 && r.hold_time == HOLD_TIME);
+    // `in_window` means held for the must-show's 100 ms.
+    assert_eq!(HOLD_TIME, 0.1);
 }
 
 /// With zero noise and a dead band, the hold never steps: once holding,

@@ -159,11 +159,6 @@ impl<'a> StepMap<'a> {
         })
     }
 
-    /// Dimension of the state.
-    pub fn dimension(&self) -> usize {
-        self.scale.len()
-    }
-
     /// Each component's scale.
     pub fn scale(&self) -> &[f64] {
         &self.scale

@@ -1034,6 +1034,31 @@ impl PlantSource {
         })
     }
 
+    /// `seeds` runs (at least one) of copies of `controller`, in
+    /// parallel, run i on the plan's chain with sensor seed
+    /// `control.seed + i`, each until `stop` or `max` intervals: each
+    /// record with the controller as it ended.
+    fn seeds<C: Controller + Clone + Sync>(
+        &self,
+        plan: &Plan,
+        controller: &C,
+        seeds: usize,
+        max: usize,
+        stop: impl Fn(&[crate::control::closed_loop::CycleRecord]) -> bool + Sync,
+    ) -> Result<Vec<(LoopRecord, C)>, JobError> {
+        let c = &plan.control;
+        (0..seeds.max(1))
+            .into_par_iter()
+            .map(|i| {
+                let chain =
+                    SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
+                let mut k = controller.clone();
+                let rec = self.run(&mut k, chain, max, &stop)?;
+                Ok((rec, k))
+            })
+            .collect()
+    }
+
     /// Run `controller` from a fresh plant with `chain` until `stop`.
     fn run(
         &self,
@@ -1054,33 +1079,6 @@ impl PlantSource {
         )
         .map_err(control_error)
     }
-}
-
-/// One closed-loop run of `controller` on `plant` with the plan's chain
-/// and `seed`.
-pub fn run_loop(
-    plan: &Plan,
-    plant: &RomPlant,
-    controller: &dyn ControllerClone,
-    seed: u64,
-    progress: impl FnMut(usize),
-) -> Result<LoopRecord, JobError> {
-    let mut plant = plant.clone();
-    let mut c = controller.clone_box();
-    let mut chain = SensorChain::new(
-        plan.instrument.as_ref(),
-        seed,
-        plan.control.delay,
-        plant.position(),
-    );
-    closed_loop::run(
-        &mut plant,
-        c.as_mut(),
-        &mut chain,
-        plan.control.cycles,
-        progress,
-    )
-    .map_err(control_error)
 }
 
 /// What every closed-loop run reports, velocity or position.
@@ -1233,14 +1231,11 @@ pub fn velocity_job(
     progress("closed loop");
     let c = &plan.control;
     let source = PlantSource::new(plan, &plant, engine)?;
-    let runs = (0..seeds.max(1))
-        .into_par_iter()
-        .map(|i| {
-            let chain = SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
-            let mut k = controller.clone();
-            source.run(&mut k, chain, c.cycles, |_| false)
-        })
-        .collect::<Result<Vec<_>, JobError>>()?;
+    let runs: Vec<LoopRecord> = source
+        .seeds(plan, &controller, seeds, c.cycles, |_| false)?
+        .into_iter()
+        .map(|(rec, _)| rec)
+        .collect();
     progress("open loop, step map");
     let ff = controller.feedforward();
     let (open, stability) = rayon::join(
@@ -1546,15 +1541,11 @@ pub fn position_job(
     let ends = |r: &[crate::control::closed_loop::CycleRecord]| {
         r.last().is_some_and(|c| c.time + c.duration >= duration)
     };
-    let runs = (0..seeds.max(1))
-        .into_par_iter()
-        .map(|i| {
-            let chain = SensorChain::new(plan.instrument.as_ref(), c.seed + i as u64, c.delay, 0.0);
-            let mut k = controller.clone();
-            let rec = source.run(&mut k, chain, max, ends)?;
-            Ok((rec, k.fault()))
-        })
-        .collect::<Result<Vec<_>, JobError>>()?;
+    let runs: Vec<_> = source
+        .seeds(plan, &controller, seeds, max, ends)?
+        .into_iter()
+        .map(|(rec, k)| (rec, k.fault()))
+        .collect();
     progress("step map");
     let stability = {
         // The noise-free move, then the scan loop alone at its end.
