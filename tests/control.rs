@@ -267,7 +267,12 @@ fn an_ideal_chain_reads_the_position_delay_late() {
 /// settles inside ±5 nm and stays there for 100 ms for 20 of 20 noise
 /// seeds, within 1.5 × the open-loop travel time + 50 ms (the open-loop
 /// travel time: 20 µm at the rig's own open-loop v̄; measured: 92 ms, so
-/// the bound is 188 ms; settle times measured 133–154 ms).
+/// the bound is 188 ms; settle times measured 125–137 ms).
+///
+/// The same move on the 3-D engine (three seeds, the same controller and
+/// chain) also settles in the window and holds it 100 ms, each settle time
+/// within 20 % of the ROM's median (measured: 122–136 ms against a median
+/// of 130 ms).
 #[test]
 fn a_20_um_move_settles_in_a_5_nm_window_for_20_seeds() {
     let plan = common::plan("lab/stage.toml", &[]);
@@ -285,8 +290,32 @@ fn a_20_um_move_settles_in_a_5_nm_window_for_20_seeds() {
         );
     }
     assert!(r.settle_time_p95.unwrap() <= bound);
+    // The scan loop's step map at the target (both neutral directions
+    // taken out: the deflection, and the stacks' internal preload)
+    // against the decay the nonlinear loop shows (measured: 0.992422 and
+    // 0.992423).
+    let st = r.run.stability.as_ref().expect("the scan loop's step map");
+    assert!(st.spectral_radius < 1.0, "{st:?}");
+    assert!(
+        (st.spectral_radius - st.observed_decay).abs() < 0.02,
+        "{st:?}"
+    );
     // `in_window` means held for the must-show's 100 ms.
     assert_eq!(HOLD_TIME, 0.1);
+    let mut times: Vec<f64> = r.seeds.iter().map(|s| s.settle_time.unwrap()).collect();
+    times.sort_by(f64::total_cmp);
+    let median = 0.5 * (times[9] + times[10]);
+    let (e, _) = position_job(&plan, 20e-6, 5e-9, 3, LoopEngine::ThreeD, &|_| {}).unwrap();
+    assert_eq!(e.run.engine, "3d");
+    for s in &e.seeds {
+        assert!(s.in_window, "3-D seed {}: {s:?}", s.seed);
+        let t = s.settle_time.unwrap();
+        assert!(
+            (t / median - 1.0).abs() <= 0.2,
+            "3-D seed {}: settled at {t} s, the ROM's median {median} s",
+            s.seed
+        );
+    }
 }
 
 /// With zero noise and a dead band, the hold never steps: once holding,
@@ -349,8 +378,7 @@ fn mode_switches_are_bumpless() {
 /// engine driven cycle by cycle by the loop's voltages. The mean over
 /// cycles 100–150 is within 2 % of the command (measured: −0.10 %; the
 /// 3-D tripod's per-cycle v̄ spreads ±20 % about it at this amplitude, so
-/// a 50-cycle mean carries a few tenths of a per cent). Position control
-/// on the engine is refused by name (see docs/control.md).
+/// a 50-cycle mean carries a few tenths of a per cent).
 #[test]
 fn velocity_control_holds_15_mm_s_on_the_3d_engine() {
     let plan = common::plan(
@@ -365,7 +393,351 @@ fn velocity_control_holds_15_mm_s_on_the_3d_engine() {
         "{:+.3} %",
         100.0 * r.velocity_error
     );
-    let stage = common::plan("lab/stage.toml", &[]);
-    let e = position_job(&stage, 20e-6, 5e-9, 1, LoopEngine::ThreeD, &|_| {}).unwrap_err();
-    assert!(e.to_string().contains("--engine 3d"), "{e}");
+}
+
+/// The lab stage's scan loop, linearised with the stage stuck to both
+/// stacks (derived here, not by the code under test). MODEL §4's stacks
+/// `ÿ_i + 2ζω_i ẏ_i + ω_i² y_i = −K_f f_i + K_V,i V_i`, the stage `M ÿ =
+/// Σ f_i`, and `ÿ_i = ÿ` sum to one mode, `(2 + K_f M) ÿ + 2ζ(ω₁+ω₂) ẏ +
+/// (ω₁² + ω₂²) y = Σ K_V,i d/k_i`: 2622 Hz with ζ = 0.0078, about a
+/// seventh of the 20 kHz sample rate. Each sample ramps the deflection `d`
+/// linearly to the command (a first-order hold), so one sample is `exp` of
+/// the augmented matrix `[[A, B, 0], [0, 0, 1], [0, 0, 0]] h`; the PID in
+/// velocity form closes the loop on the position read at each sample.
+struct LinearScan {
+    /// One sample: `[y, ẏ, d_start, ḋ] → [y, ẏ, …]` at the sample's end.
+    phi: nalgebra::Matrix4<f64>,
+    h: f64,
+    /// ω² of the stuck mode, 1/s².
+    w2: f64,
+    /// Its damping term 2ζω, 1/s.
+    c: f64,
+}
+
+impl LinearScan {
+    fn of(plan: &piezostep::plan::Plan) -> Self {
+        let built = &plan.device.built;
+        let mass = built.mechanics.system().mass;
+        let [t1, t2] = [built.tip_model(0), built.tip_model(1)];
+        let kf = t1.force_gain;
+        assert_eq!(kf, t2.force_gain);
+        let inertia = 2.0 + kf * mass;
+        let w2 = (t1.omega * t1.omega + t2.omega * t2.omega) / inertia;
+        let c = 2.0 * (t1.zeta * t1.omega + t2.zeta * t2.omega) / inertia;
+        // The loop's carry gains are the nominal stacks' static gains.
+        let [k1, k2] = [0, 1].map(|i| plan.device.nominal.tip_model(i).dc_gain());
+        let g = (t1.voltage_gain / k1 + t2.voltage_gain / k2) / inertia;
+        let h = 1.0 / plan.control.rate;
+        #[rustfmt::skip]
+        let m = nalgebra::Matrix4::new(
+            0.0, 1.0, 0.0, 0.0,
+            -w2, -c, g, 0.0,
+            0.0, 0.0, 0.0, 1.0,
+            0.0, 0.0, 0.0, 0.0,
+        ) * h;
+        LinearScan {
+            phi: m.exp(),
+            h,
+            w2,
+            c,
+        }
+    }
+
+    /// One sample of the loop toward `target`, state `[y, ẏ, d, e₋₁, e₋₂,
+    /// x₋₁, x₋₂, u₋₁, u₋₂]` (position, velocity, deflection, the PID's
+    /// last two notched errors, the notch's last inputs and outputs), the
+    /// notch `[b0, b1, b2, a1, a2]` on the error (`[1, 0, 0, 0, 0]`: none).
+    /// Returns the next state and the stage's acceleration at its end.
+    fn sample(
+        &self,
+        [kp, ki, kd]: [f64; 3],
+        [b0, b1, b2, a1, a2]: [f64; 5],
+        target: f64,
+        s: &[f64; 9],
+    ) -> ([f64; 9], f64) {
+        let [y, v, d, e1, e2, x1, x2, u1, u2] = *s;
+        let x = target - y;
+        let e = b0 * x + b1 * x1 + b2 * x2 - a1 * u1 - a2 * u2;
+        let next = d + kp * (e - e1) + ki * e + kd * (e - 2.0 * e1 + e2);
+        let z = self.phi * nalgebra::Vector4::new(y, v, d, (next - d) / self.h);
+        let a = -self.w2 * (z[0] - next) - self.c * z[1];
+        ([z[0], z[1], next, e, e1, x, x1, e, u1], a)
+    }
+
+    /// The sampled positions of a scan toward `target` from rest, the PID
+    /// `gains` starting from a zero error history (as `scan_only` does),
+    /// each with the stage's acceleration at the sample, m/s².
+    fn response(&self, gains: [f64; 3], notch: [f64; 5], target: f64, n: usize) -> Vec<(f64, f64)> {
+        let (mut s, mut a) = ([0.0; 9], 0.0);
+        let mut out = Vec::with_capacity(n);
+        for _ in 0..n {
+            out.push((s[0], a));
+            (s, a) = self.sample(gains, notch, target, &s);
+        }
+        out
+    }
+
+    /// The spectral radius of the closed loop (the sample is linear in the
+    /// state at target 0: its matrix, column by column).
+    fn radius(&self, gains: [f64; 3], notch: [f64; 5]) -> f64 {
+        let a = nalgebra::SMatrix::<f64, 9, 9>::from_fn(|r, j| {
+            let mut unit = [0.0; 9];
+            unit[j] = 1.0;
+            self.sample(gains, notch, 0.0, &unit).0[r]
+        });
+        a.complex_eigenvalues()
+            .iter()
+            .map(|l| l.norm())
+            .fold(0.0, f64::max)
+    }
+}
+
+/// The largest gap between simulated and predicted positions, m.
+fn largest_gap(sim: &[f64], predicted: &[(f64, f64)]) -> f64 {
+    sim.iter()
+        .zip(predicted)
+        .map(|(a, (b, _))| (a - b).abs())
+        .fold(0.0, f64::max)
+}
+
+/// No notch.
+const NO_NOTCH: [f64; 5] = [1.0, 0.0, 0.0, 0.0, 0.0];
+
+/// The digital notch at `f` Hz, pole radius `r`, sample time `h` (unit DC
+/// gain), written out from its definition.
+fn notch_at(f: f64, r: f64, h: f64) -> [f64; 5] {
+    let c = (std::f64::consts::TAU * f * h).cos();
+    let (a1, a2) = (-2.0 * c * r, r * r);
+    let g = (1.0 + a1 + a2) / (2.0 - 2.0 * c);
+    [g, -2.0 * c * g, g, a1, a2]
+}
+
+/// The lab stage's scan loop alone from rest toward `target`: the ROM
+/// with an ideal chain (no delay), `n` samples; the true positions.
+fn simulated_scan(sets: &[&str], target: f64, n: usize) -> (piezostep::plan::Plan, Vec<f64>) {
+    let plan = common::plan("lab/stage.toml", sets);
+    let mut plant = RomPlant::new(&plan, &plan.device.built)
+        .unwrap()
+        .tracking_offset();
+    let mut ctl = piezostep::job::control::position_controller(&plan, target, 5e-9)
+        .unwrap()
+        .scan_only(0.0);
+    let mut chain = SensorChain::new(None, 0, 0.0, 0.0);
+    let rec = closed_loop::run_until(
+        &mut plant,
+        &mut ctl,
+        &mut chain,
+        closed_loop::Clock::default(),
+        n,
+        |_| false,
+        |_| {},
+    )
+    .unwrap();
+    for r in &rec.cycles {
+        assert_eq!(r.mode, Mode::Scan);
+        assert_eq!(r.measured_position, r.true_position);
+    }
+    (plan, rec.cycles.iter().map(|r| r.true_position).collect())
+}
+
+/// Must show (issue 30): the scan-mode PID on the modal actuators against
+/// its linear closed-loop transfer function ([`LinearScan`]).
+///
+/// - Gains the linear loop calls stable, `[0, 0.02, 0.35]` (ρ = 0.980 per
+///   sample: the derivative damps the mode): a 10 nm scan follows the linear response over 400 samples
+///   to 1e-6 of the step (measured: 5.2e-16 m, 5e-8 of it). The ROM gets there by its own
+///   route (adaptive Dormand–Prince through its stick solve), so this
+///   checks the derivation and the simulation against each other.
+/// - The shipped gains `[0, 0.1, 0]`: the linear loop is unstable
+///   (ρ = 1.041: integral action at 20 kHz on a 2.6 kHz mode with
+///   ζ = 0.008 is unstable for every k_i > 0). The simulation follows the
+///   growing linear response to 1e-6 of the step while the stage's
+///   acceleration stays under half the contacts' hold `a_s = Σ μ_s N / M`
+///   (3.73 m/s²; 45 samples), and departs after: the stage slips, which
+///   bounds the oscillation.
+/// - The shipped gains behind the shipped notch (`control.notch` omitted:
+///   at the stuck mode, pole radius 0.7): the linear loop is stable, and
+///   the simulation follows it over all 400 samples to 1e-6 of the step.
+#[test]
+fn scan_pid_follows_its_linear_closed_loop_transfer_function() {
+    let target = 10e-9;
+    let n = 400;
+    let free = [
+        "control.scan_velocity=1e-3",
+        "control.delay=0",
+        "control.notch=0",
+    ];
+    let stable = [0.0, 0.02, 0.35];
+    let sets = [
+        free[0],
+        free[1],
+        free[2],
+        "control.scan_gains=[0, 0.02, 0.35]",
+    ];
+    let (plan, sim) = simulated_scan(&sets, target, n);
+    let lin = LinearScan::of(&plan);
+    let rho = lin.radius(stable, NO_NOTCH);
+    assert!((rho - 0.980).abs() < 5e-4, "ρ = {rho}");
+    let predicted = lin.response(stable, NO_NOTCH, target, n);
+    let worst = largest_gap(&sim, &predicted);
+    eprintln!("stable gains: worst {worst:e} of {target:e}");
+    assert!(worst < 1e-6 * target, "worst {worst:e} of {target:e}");
+    // The shipped gains, without the notch.
+    let (plan, sim) = simulated_scan(&free, target, n);
+    let shipped = plan.control.scan_gains;
+    assert_eq!(shipped, [0.0, 0.1, 0.0]);
+    let rho = lin.radius(shipped, NO_NOTCH);
+    assert!(rho > 1.04 && rho < 1.042, "ρ = {rho}");
+    let predicted = lin.response(shipped, NO_NOTCH, target, n);
+    let hold = plan.device.built.mechanics.system();
+    let a_s = hold.static_limit_at(&[0, 1], 0.0) / hold.mass;
+    let linear_until = predicted
+        .iter()
+        .position(|&(_, a)| a.abs() > 0.5 * a_s)
+        .unwrap();
+    eprintln!("shipped gains: linear until sample {linear_until} (a_s = {a_s} m/s²)");
+    assert!(linear_until > 20, "{linear_until}");
+    for k in 0..linear_until {
+        assert!(
+            (sim[k] - predicted[k].0).abs() < 1e-6 * target,
+            "sample {k}: {} vs {}",
+            sim[k],
+            predicted[k].0
+        );
+    }
+    let departed = (linear_until..n).any(|k| (sim[k] - predicted[k].0).abs() > 0.1 * target);
+    assert!(departed);
+    let bounded = sim.iter().all(|y| (y - target).abs() < 100.0 * target);
+    assert!(bounded && predicted[n - 1].0.abs() > 1e3 * target);
+    // The shipped gains with the shipped notch (at the stuck mode, pole
+    // radius 0.7): the linear loop is stable, and the simulation follows
+    // it throughout.
+    let (plan, sim) = simulated_scan(&free[..2], target, n);
+    let h = 1.0 / plan.control.rate;
+    let f = lin.w2.sqrt() / std::f64::consts::TAU;
+    assert!((f - 2622.5).abs() < 0.1, "{f} Hz");
+    let notch = notch_at(f, plan.control.notch_pole, h);
+    let rho = lin.radius(shipped, notch);
+    eprintln!("notched: ρ = {rho}");
+    assert!(rho < 1.0, "ρ = {rho}");
+    let predicted = lin.response(shipped, notch, target, n);
+    let worst = largest_gap(&sim, &predicted);
+    eprintln!("notched: worst {worst:e} of {target:e}");
+    assert!(worst < 1e-6 * target, "worst {worst:e} of {target:e}");
+}
+
+/// The robustness table's plant errors change the plant as built and not
+/// the nominal one the controller is designed on: `imperfections.mu_k_scale`,
+/// `mass_scale` and `tilt` give the built plant exactly what the scene
+/// itself gives with `friction.mu_k`, the mass and `track.tilt` changed
+/// (ROM steady v̄ bit for bit; with the kinematic tripod's prescribed tips
+/// the mass cancels, so it leaves v̄ as it was), and leave the nominal
+/// plant as it was.
+/// The 3-D engine refuses a mass scale by name (its masses are the URDF's).
+#[test]
+fn plant_errors_change_the_built_plant_only() {
+    let v = |p: &piezostep::plan::Plan| {
+        let (d, _) = device(p).unwrap();
+        let (_, m) =
+            steady_metrics(&d, &p.simulation, piezostep::analysis::Approach::Shooting).unwrap();
+        m.mean_velocity
+    };
+    // The kinematic tripod: its drive is designed on nothing, so the
+    // scene's own change and the built plant's error run the same device.
+    let nominal = common::plan("tripod.toml", &[]);
+    let (mass, (mu_k, _)) = (
+        nominal.device.nominal.mechanics.system().mass,
+        nominal.device.nominal.mechanics.friction(),
+    );
+    for (error, direct) in [
+        (
+            "imperfections.mu_k_scale=1.2".to_string(),
+            format!("friction.mu_k={}", mu_k * 1.2),
+        ),
+        (
+            "imperfections.mass_scale=1.2".to_string(),
+            format!("tripod.total_mass={}", mass * 1.2),
+        ),
+        (
+            "imperfections.tilt=0.03".to_string(),
+            "track.tilt=0.03".to_string(),
+        ),
+    ] {
+        let (error, direct) = (error.as_str(), direct.as_str());
+        let built = common::plan("tripod.toml", &[error]);
+        let scene = common::plan("tripod.toml", &[direct]);
+        assert_eq!(v(&built), v(&scene), "{error} against {direct}");
+        if error.contains("mass") {
+            // With prescribed tips the mass cancels from Coulomb's
+            // accelerations (μ N / M = μ g): only the plant's mass moves.
+            let m = |p: &piezostep::plan::Plan| p.device.built.mechanics.system().mass;
+            assert_eq!(m(&built), m(&scene));
+            assert_eq!(v(&built), v(&nominal), "{error}");
+        } else {
+            assert_ne!(v(&built), v(&nominal), "{error}");
+        }
+        let m = |p: &piezostep::plan::Plant| {
+            let s = p.mechanics.system();
+            (s.mass, p.mechanics.friction(), p.mechanics.tilt())
+        };
+        assert_eq!(
+            m(&built.device.nominal),
+            m(&nominal.device.nominal),
+            "{error}"
+        );
+    }
+    let stage = common::plan("lab/stage.toml", &["imperfections.mass_scale=1.2"]);
+    let e = piezostep::job::engine::engine_setup(&stage).err().unwrap();
+    assert!(e.to_string().contains("imperfections.mass_scale"), "{e}");
+}
+
+/// `--robustness` writes one row per plant error of the table, in JSON and
+/// CSV, the nominal row being the plain run's numbers (the same job on the
+/// same scene), and every error row differing from it where the error
+/// reaches the velocity loop (a short run: 60 cycles).
+#[test]
+fn the_robustness_table_has_a_row_per_plant_error() {
+    let out = std::env::temp_dir().join(format!("piezostep-robustness-{}", std::process::id()));
+    let scene = common::scene_path("tripod_voltage.toml");
+    let scene = scene.to_str().unwrap();
+    let o = common::piezostep(&[
+        "control",
+        scene,
+        "--velocity",
+        "0.015",
+        "--robustness",
+        "--quiet",
+        "--set",
+        "control.cycles=60",
+        "--set",
+        "control.average_cycles=10",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = out.join("control");
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("robustness.json")).unwrap())
+            .unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), piezostep::job::control::ROBUSTNESS_ROWS.len());
+    let csv = std::fs::read_to_string(dir.join("robustness.csv")).unwrap();
+    assert_eq!(csv.lines().count(), rows.len() + 1);
+    let plan = common::plan(
+        "tripod_voltage.toml",
+        &["control.cycles=60", "control.average_cycles=10"],
+    );
+    let (r, _) = velocity_job(&plan, 0.015, 1, false, LoopEngine::Rom, &|_| {}).unwrap();
+    assert_eq!(rows[0]["label"], "nominal");
+    assert_eq!(
+        rows[0]["velocity_error"].as_f64().unwrap(),
+        r.velocity_error
+    );
+    for row in &rows[1..] {
+        assert!(row["error"].is_null(), "{row}");
+        if row["label"] != "reversed command" {
+            assert_ne!(row["velocity_error"], rows[0]["velocity_error"], "{row}");
+        }
+    }
+    std::fs::remove_dir_all(&out).ok();
 }

@@ -5,7 +5,10 @@
 use super::{load_plan, mm_s, output_dir, Failure, RecordArgs, SceneArgs};
 use crate::control::closed_loop::LoopRecord;
 use crate::control::Mode;
-use crate::job::control::{position_job, velocity_job, LoopEngine, PositionReport, VelocityReport};
+use crate::job::control::{
+    position_job, robustness_job, velocity_job, LoopEngine, PositionReport, VelocityReport,
+    ROBUSTNESS_ROWS,
+};
 use crate::record::rerun_log::{self, control::Target, layout};
 use crate::study::plot::{series_colour, write_line_figure};
 use std::path::{Path, PathBuf};
@@ -48,6 +51,11 @@ pub struct ControlArgs {
     /// bisection step).
     #[arg(long)]
     pub critical_gain: bool,
+    /// Run the command again on every plant error of the robustness table
+    /// (actuator frequency ±5 %, gain ±10 %, μ_k ±20 %, mass ±20 %, tilt
+    /// ±2°, the command reversed) and write OUT/control/robustness.{json,csv}.
+    #[arg(long)]
+    pub robustness: bool,
 }
 
 pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
@@ -88,6 +96,10 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
                 "--window {window}: a finite window > 0 m is allowed"
             )));
         }
+        if args.robustness {
+            spinner.finish_and_clear();
+            return robustness(args, &dir, target, window, true, engine);
+        }
         let job =
             position_job(&plan, target, window, args.seeds, engine, &stage).map_err(failure)?;
         spinner.finish_and_clear();
@@ -110,6 +122,10 @@ pub(super) fn run(args: &ControlArgs) -> Result<(), Failure> {
         return Err(bad(format!(
             "--velocity {target}: a finite, non-zero velocity in m/s is allowed"
         )));
+    }
+    if args.robustness {
+        spinner.finish_and_clear();
+        return robustness(args, &dir, target, 0.0, false, engine);
     }
     let job = velocity_job(
         &plan,
@@ -481,4 +497,87 @@ fn print_summary(r: &VelocityReport, written: &[PathBuf]) {
     for p in written {
         println!("  wrote {}", p.display());
     }
+}
+
+/// `--robustness`: the command on every row of the table, one after the
+/// other (each row's seeds and maps run in parallel inside it).
+fn robustness(
+    args: &ControlArgs,
+    dir: &Path,
+    command: f64,
+    window: f64,
+    position: bool,
+    engine: LoopEngine,
+) -> Result<(), Failure> {
+    let bar = super::progress_bar(&args.scene, ROBUSTNESS_ROWS.len() as u64);
+    let plan_for = |sets: &[String]| load_plan(&args.scene, sets).map_err(|f| f.message);
+    let rows = robustness_job(&plan_for, command, window, position, engine, &|label| {
+        bar.set_message(label.to_string());
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    super::create_dir(dir)?;
+    let json = serde_json::to_string_pretty(&rows).expect("rows serialize");
+    let mut written = Vec::new();
+    let path = dir.join("robustness.json");
+    super::write_file(&path, &json)?;
+    written.push(path);
+    let mut csv = String::from(
+        "label,command,stable,spectral_radius,velocity_error,settle_time_s,in_window,final_error_m,error\n",
+    );
+    let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:e}"));
+    for r in &rows {
+        csv += &format!(
+            "{},{:e},{},{},{:e},{},{},{},{}\n",
+            r.label,
+            r.command,
+            r.stable.map_or(String::new(), |b| b.to_string()),
+            opt(r.spectral_radius),
+            r.velocity_error,
+            opt(r.settle_time),
+            r.in_window.map_or(String::new(), |b| b.to_string()),
+            opt(r.final_error),
+            r.error.as_deref().unwrap_or("").replace(',', ";"),
+        );
+    }
+    let path = dir.join("robustness.csv");
+    super::write_file(&path, &csv)?;
+    written.push(path);
+    if args.scene.output.json {
+        println!("{json}");
+        return Ok(());
+    }
+    println!(
+        "piezostep control --robustness — {} ({})",
+        args.scene.scene.display(),
+        if position { "position" } else { "velocity" }
+    );
+    println!(
+        "  {:<17} {:>7} {:>8} {:>11} {:>10} {:>10}",
+        "plant error", "stable", "ρ", "v̄ error", "settle ms", "final nm"
+    );
+    for r in &rows {
+        if let Some(e) = &r.error {
+            println!("  {:<17} not run: {e}", r.label);
+            continue;
+        }
+        println!(
+            "  {:<17} {:>7} {:>8} {:>10.3}% {:>10} {:>10}",
+            r.label,
+            r.stable
+                .map_or("?".to_string(), |b| if b { "yes" } else { "no" }
+                    .to_string()),
+            r.spectral_radius
+                .map_or("—".to_string(), |x| format!("{x:.4}")),
+            100.0 * r.velocity_error,
+            r.settle_time
+                .map_or("never".to_string(), |t| format!("{:.1}", 1e3 * t)),
+            r.final_error
+                .map_or("—".to_string(), |e| format!("{:+.2}", 1e9 * e)),
+        );
+    }
+    for w in &written {
+        println!("  wrote {}", w.display());
+    }
+    Ok(())
 }

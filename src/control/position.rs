@@ -80,6 +80,40 @@ pub struct PositionSettings {
     pub period: f64,
     /// Largest |stepping amplitude scale|.
     pub amplitude_limit: f64,
+    /// The notch the scan PID's error passes through first, if any.
+    pub scan_notch: Option<Notch>,
+}
+
+/// A second-order notch on the scan error: zeros on the unit circle at
+/// `frequency`, poles at `pole_radius` on the same angle, unit gain at DC,
+/// `H(z) = g (1 − 2cos θ z⁻¹ + z⁻²)/(1 − 2r cos θ z⁻¹ + r² z⁻²)`,
+/// `θ = 2π f h` (the standard digital notch: the zeros null the
+/// frequency, the poles set the width).
+///
+/// Why the scan needs one: stuck to its actuators, the body rides their
+/// lightly damped mode (the lab stage: one mode of both stacks and the
+/// stage, 2.6 kHz with ζ = 0.008), and integral action sampled at 20 kHz
+/// destabilises it for every `k_i > 0` (ρ = 1.041 per sample at the
+/// shipped 0.1, tested against the linear loop in `tests/control.rs`).
+/// With the notch at that mode (pole radius 0.7) the linear loop is
+/// stable up to `k_i` = 0.3 and over ±5 % of the mode's frequency.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Notch {
+    /// Notched frequency, Hz.
+    pub frequency: f64,
+    /// Radius of the poles, in (0, 1): smaller is wider.
+    pub pole_radius: f64,
+}
+
+impl Notch {
+    /// `[b0, b1, b2, a1, a2]` at sample time `h` s (DC gain 1).
+    fn coefficients(&self, h: f64) -> [f64; 5] {
+        let c = (std::f64::consts::TAU * self.frequency * h).cos();
+        let r = self.pole_radius;
+        let (a1, a2) = (-2.0 * r * c, r * r);
+        let g = (1.0 + a1 + a2) / (2.0 - 2.0 * c);
+        [g, -2.0 * c * g, g, a1, a2]
+    }
 }
 
 /// The vendor-style position controller (module docs).
@@ -99,6 +133,8 @@ pub struct PositionController {
     profile: Option<f64>,
     /// Set when the following error was exceeded.
     fault: Option<f64>,
+    /// The notch's last two inputs and outputs `[x₋₁, x₋₂, u₋₁, u₋₂]`, m.
+    notch: [f64; 4],
 }
 
 impl PositionController {
@@ -118,6 +154,7 @@ impl PositionController {
             velocity: 0.0,
             profile: None,
             fault: None,
+            notch: [0.0; 4],
         }
     }
 
@@ -130,13 +167,18 @@ impl PositionController {
         c.mode = Mode::Scan;
         c.offset = offset;
         c.errors = [0.0; 2];
+        c.notch = [0.0; 4];
         c
     }
 
     /// The change of [`Controller::state`] along which the deflection
     /// moves by one metre (the step map's neutral direction).
     pub fn actuator_shift(&self) -> Vec<f64> {
-        vec![0.0, 0.0, 1.0]
+        let mut v = vec![0.0, 0.0, 1.0];
+        if self.s.scan_notch.is_some() {
+            v.extend([0.0; 4]);
+        }
+        v
     }
 
     /// The settings.
@@ -174,12 +216,28 @@ impl PositionController {
         // Bumpless: the increments start from the deflection held, with no
         // proportional or derivative kick from an error history.
         self.errors = [error; 2];
+        // The notch as if the error had been constant (unit DC gain).
+        self.notch = [error; 4];
         self.inside = 0;
+    }
+
+    /// The error through the notch (unchanged without one).
+    fn notched(&mut self, error: f64) -> f64 {
+        let Some(n) = self.s.scan_notch else {
+            return error;
+        };
+        let [b0, b1, b2, a1, a2] = n.coefficients(self.s.sample_time);
+        let [x1, x2, u1, u2] = self.notch;
+        let u = b0 * error + b1 * x1 + b2 * x2 - a1 * u1 - a2 * u2;
+        self.notch = [error, x1, u, u1];
+        u
     }
 
     fn scan(&mut self, error: f64) -> Command {
         let [kp, ki, kd] = self.s.scan_gains;
         let [e1, e2] = self.errors;
+        let raw = error;
+        let error = self.notched(raw);
         let step = kp * (error - e1) + ki * error + kd * (error - 2.0 * e1 + e2);
         let rate = self.s.scan_velocity * self.s.sample_time;
         let limit = self.s.scan_stroke;
@@ -187,7 +245,7 @@ impl PositionController {
         self.errors = [error, e1];
         self.offset = d;
         if !self.scan_only {
-            if error.abs() <= self.s.window {
+            if raw.abs() <= self.s.window {
                 self.inside += 1;
             } else {
                 self.inside = 0;
@@ -272,17 +330,24 @@ impl Controller for PositionController {
     }
 
     fn state(&self) -> Vec<f64> {
-        vec![self.errors[0], self.errors[1], self.offset]
+        let mut s = vec![self.errors[0], self.errors[1], self.offset];
+        if self.s.scan_notch.is_some() {
+            s.extend(self.notch);
+        }
+        s
     }
 
     fn set_state(&mut self, state: &[f64]) {
         self.errors = [state[0], state[1]];
         self.offset = state[2];
+        if let Some(n) = state.get(3..7) {
+            self.notch.copy_from_slice(n);
+        }
     }
 
     fn state_scale(&self) -> Option<Vec<f64>> {
         let w = self.s.window.max(1e-12);
-        Some(vec![w, w, w])
+        Some(vec![w; self.state().len()])
     }
 }
 
@@ -308,6 +373,7 @@ mod tests {
             slip_time: 5e-5,
             period: 2e-3,
             amplitude_limit: 2.0,
+            scan_notch: None,
         }
     }
 

@@ -85,6 +85,15 @@ pub struct ControlSpec {
     /// actuators, m; omitted = 0.8 × the scan stroke.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recentre: Option<f64>,
+    /// Notch on the scan error, Hz, below the sample rate's Nyquist
+    /// frequency; 0 = none; omitted = the stuck mode of the nominal plant
+    /// (the body stuck to all its actuators, docs/control.md), which
+    /// integral action at the control rate would otherwise destabilise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub notch: Option<f64>,
+    /// Radius of the notch's poles, in (0, 1): smaller is wider (0.7
+    /// keeps the lab stage's scan stable over ±5 % of its mode).
+    pub notch_pole: f64,
     /// Duration of the forced slip's return to mid-stroke, s, > 0.
     pub slip_time: f64,
     /// Length of a position run, s, > 0 (at most 1e4 drive periods).
@@ -116,6 +125,8 @@ impl Default for ControlSpec {
             acceleration_limit: None,
             following_error: None,
             recentre: None,
+            notch: None,
+            notch_pole: 0.7,
             slip_time: 50e-6,
             duration: 0.3,
         }
@@ -258,6 +269,25 @@ impl ControlSpec {
                     "at most control.scan_stroke, m",
                 );
             }
+        }
+        if let Some(f) = self.notch {
+            if !(f.is_finite() && f >= 0.0 && f < 0.5 * self.rate) {
+                return bad(
+                    "notch",
+                    f.to_string(),
+                    &format!(
+                        "0 (none) or a frequency below the control rate's Nyquist frequency {} Hz",
+                        0.5 * self.rate
+                    ),
+                );
+            }
+        }
+        if !(self.notch_pole > 0.0 && self.notch_pole < 1.0) {
+            return bad(
+                "notch_pole",
+                self.notch_pole.to_string(),
+                "a pole radius in (0, 1)",
+            );
         }
         positive("slip_time", self.slip_time, "s")?;
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= 1e4 * period) {

@@ -46,7 +46,7 @@ pub struct StepMap<'a> {
     scale: Vec<f64>,
     /// A direction the map leaves unchanged by construction (see
     /// [`StepMap::with_neutral`]), with the component it is eliminated by.
-    neutral: Option<(DVector<f64>, usize)>,
+    neutral: Vec<(DVector<f64>, usize)>,
     /// Finite-difference step, a fraction of each component's scale.
     fd_step: f64,
 }
@@ -84,7 +84,7 @@ impl<'a> StepMap<'a> {
             translate,
             pending_times,
             scale,
-            neutral: None,
+            neutral: Vec::new(),
             fd_step: 1e-6,
         }
     }
@@ -105,15 +105,44 @@ impl<'a> StepMap<'a> {
     /// of the quotient map, the state taken modulo `n`. The chain must not
     /// hold readings along `n` (it reads the body).
     pub fn with_neutral(mut self, n: DVector<f64>) -> Self {
+        let taken: Vec<usize> = self.neutral.iter().map(|(_, i)| *i).collect();
         let i = (0..n.len())
+            .filter(|a| !taken.contains(a))
             .max_by(|&a, &b| {
                 (n[a] / self.scale[a])
                     .abs()
                     .total_cmp(&(n[b] / self.scale[b]).abs())
             })
             .unwrap_or(0);
-        self.neutral = Some((n, i));
+        self.neutral.push((n, i));
         self
+    }
+
+    /// The projector `P = I − N (Eᵀ N)⁻¹ Eᵀ` onto the quotient (each
+    /// neutral direction `n_k` a column of `N`, eliminated by its
+    /// component `i_k`, the rows of `Eᵀ`), in the coordinates `n` is given
+    /// in (`unscale`: divided by the scales first); `None` without any.
+    fn projector(&self, unscale: bool) -> Option<DMatrix<f64>> {
+        if self.neutral.is_empty() {
+            return None;
+        }
+        let dim = self.scale.len();
+        let m = self.neutral.len();
+        let n = DMatrix::from_fn(dim, m, |r, k| {
+            let v = self.neutral[k].0[r];
+            if unscale {
+                v / self.scale[r]
+            } else {
+                v
+            }
+        });
+        let et_n = DMatrix::from_fn(m, m, |a, k| n[(self.neutral[a].1, k)]);
+        let inv = et_n.try_inverse()?;
+        let mut et = DMatrix::zeros(m, dim);
+        for (a, (_, i)) in self.neutral.iter().enumerate() {
+            et[(a, *i)] = 1.0;
+        }
+        Some(DMatrix::identity(dim, dim) - n * inv * et)
     }
 
     /// [`StepMap::with_neutral`] with the direction given as its plant part
@@ -132,8 +161,8 @@ impl<'a> StepMap<'a> {
     /// The neutral direction's size, the state's other components then
     /// taken modulo it.
     fn project(&self, dx: &DVector<f64>) -> DVector<f64> {
-        match &self.neutral {
-            Some((n, i)) => dx - n * (dx[*i] / n[*i]),
+        match self.projector(false) {
+            Some(p) => p * dx,
             None => dx.clone(),
         }
     }
@@ -142,18 +171,17 @@ impl<'a> StepMap<'a> {
     /// direction).
     pub fn multipliers(&mut self, x: &DVector<f64>) -> Result<Multipliers, PlantError> {
         let j = self.jacobian(x)?;
-        Ok(match &self.neutral {
+        Ok(match self.projector(true) {
             None => Multipliers::of(&j),
-            Some((n, i)) => {
-                // Coordinates z = P x, P = I − n e_iᵀ / n_i, component i
-                // (always 0 in z) dropped; n in scaled coordinates.
-                let n = n.component_div(&DVector::from_column_slice(&self.scale));
-                let dim = j.nrows();
-                let mut p: DMatrix<f64> = DMatrix::identity(dim, dim);
-                for r in 0..dim {
-                    p[(r, *i)] -= n[r] / n[*i];
+            Some(p) => {
+                // Coordinates z = P x, the eliminated components (always
+                // 0 in z) dropped; the directions in scaled coordinates.
+                let mut idx: Vec<usize> = self.neutral.iter().map(|(_, i)| *i).collect();
+                idx.sort_unstable();
+                let mut q: DMatrix<f64> = p * &j;
+                for &i in idx.iter().rev() {
+                    q = q.remove_row(i).remove_column(i);
                 }
-                let q: DMatrix<f64> = (p * &j).remove_row(*i).remove_column(*i);
                 Multipliers::of(&q)
             }
         })

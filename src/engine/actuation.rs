@@ -79,6 +79,7 @@ struct LoopProgram {
     origin: f64,
     volts: Vec<SampledSignal>,
     cross: Option<Vec<SampledSignal>>,
+    held: bool,
 }
 
 /// The tips of all actuators during a run.
@@ -116,6 +117,17 @@ pub struct TipDrives {
     /// start), and each signal's coupled-in cross velocity, m/s, if any.
     /// `None`: the scene's inputs, with their cross motion.
     program: Option<LoopProgram>,
+    /// Per actuator: the constraint force on its tip, N along its axis,
+    /// that keeps the tips of several sticking groups moving together
+    /// ([`TipDrives::hold_together`]); 0 unless two groups or more stick.
+    internal: Vec<f64>,
+    /// Whether the last step held several sticking groups together.
+    holding: bool,
+    /// Per actuator: the friction load on its tip in the last step, N along
+    /// its axis (what [`tip_forces`] found).
+    tip_force: Vec<f64>,
+    /// Per group: its contacts' static limit `Σ μ_s N` in the last step, N.
+    group_limit: Vec<f64>,
 }
 
 /// Solver friction multiplier for the contacts of a sticking group: high
@@ -141,24 +153,49 @@ impl TipDrives {
             switched: Vec::new(),
             breakaway: Vec::new(),
             program: None,
+            internal: vec![0.0; n],
+            holding: false,
+            tip_force: vec![0.0; n],
+            group_limit: Vec::new(),
         }
     }
 
     /// Play `volts` (one per signal, time from `origin` s) from now on,
     /// with the coupled-in cross velocities `cross` (m/s, one per signal;
     /// `None`: none), instead of the scene's inputs and their cross motion
-    /// (a closed loop's interval, [`super::plant`]).
+    /// (a closed loop's interval, [`super::plant`]). `held`: the interval
+    /// is a slow ramp of the deflection (scan, hold, slip), where the
+    /// device should stay stuck for as long as the loop wants
+    /// ([`Self::held`]).
     pub fn set_program(
         &mut self,
         origin: f64,
         volts: Vec<SampledSignal>,
         cross: Option<Vec<SampledSignal>>,
+        held: bool,
     ) {
         self.program = Some(LoopProgram {
             origin,
             volts,
             cross,
+            held,
         });
+    }
+
+    /// Whether a closed loop's held interval is playing: then stuck
+    /// stacks are held together (`TipDrives::hold_together`) and stuck
+    /// contacts keep their anchors
+    /// ([`super::contacts::ContactTracker::anchor_velocity`]).
+    ///
+    /// Both are left out of stepping, open-loop and closed-loop alike:
+    /// there the engine is the one validated against the ROM, and both
+    /// moved it. On `stage_voltage` in single mode, 3-D v̄ against model B
+    /// with stack dynamics went from +0.68 % to +2.25 % with the stacks
+    /// held together, and to +4.47 % with the anchors (dual mode −2.1 %
+    /// and −1.6 % against −1.55 %). Why a stepping cycle's short sticks
+    /// react so strongly is not yet understood (docs/control.md).
+    pub fn held(&self) -> bool {
+        self.program.as_ref().is_some_and(|p| p.held)
     }
 
     /// Start driving at t = 0 from the settled state: each voltage-driven
@@ -200,6 +237,7 @@ impl TipDrives {
         self.snap = vec![0.0; self.groups.len()];
         self.switched = vec![false; self.groups.len()];
         self.breakaway = vec![None; world.driven.len()];
+        self.group_limit = vec![f64::INFINITY; self.groups.len()];
         self.moving_velocity = world.bodies[world.moving].linvel();
         let at_rest = vec![0.0; setup.actuators.len()];
         self.update_forcing(setup, world, tracker, settled, Vector::ZERO, &at_rest);
@@ -208,6 +246,23 @@ impl TipDrives {
             self.tips[a] = Some(TipIntegrator::at_rest(
                 dyn_.model,
                 dyn_.volts.at(0.0),
+                self.forcing[a],
+            ));
+        }
+    }
+
+    /// Put each voltage-driven tip at rest under its signal's voltage
+    /// `volts[signal]` (V) and the forcing it feels now: a closed loop
+    /// starts from its own voltages, not the scene's input at t = 0. (Left
+    /// at the scene's, the lab stage's stacks started 0.25–0.5 µm off their
+    /// static deflection, rang at up to 36 mm/s, and slid the stage 35 nm
+    /// before the first command.)
+    pub fn rest_under(&mut self, setup: &EngineSetup, volts: &[f64]) {
+        for (a, act) in setup.actuators.iter().enumerate() {
+            let Some(dyn_) = &act.dynamics else { continue };
+            self.tips[a] = Some(TipIntegrator::at_rest(
+                dyn_.model,
+                volts[dyn_.signal],
                 self.forcing[a],
             ));
         }
@@ -272,6 +327,99 @@ impl TipDrives {
             })
             .collect();
         self.clear_snaps();
+        self.hold_together(setup, world, speeds)
+    }
+
+    /// The tips of several sticking groups, standing on the base and stuck
+    /// to one rigid body, move with it, so with each other: the stiffness
+    /// of their stacks, not the solver, fixes how they share the load
+    /// (the ROM's "for each sticking contact: body acceleration = contact
+    /// acceleration", [`crate::rom::dynamic`]). After the tips' own steps
+    /// the constraint forces `λ_a` (on the tips, `Σ λ_a = 0`, so the body
+    /// feels none) that bring every stuck contact to one common velocity
+    /// are added to each step as extra forcing `K_f λ_a`
+    /// ([`crate::piezo::modal::TipIntegrator::nudge`]), and kept in
+    /// [`Self::internal`]: they carry into the forcing of the next step
+    /// and into the group's break-away check.
+    ///
+    /// Without them each stack rang on its own. On the lab stage held still
+    /// after a scan the two stuck tips moved at −0.24 and +1.17 µm/s: the
+    /// rigid stage could follow neither, the solver held it with friction
+    /// at its limit (±1.8e-2 N per contact, opposite on the two stacks),
+    /// and it walked 0.1–0.25 µm/s.
+    fn hold_together(
+        &mut self,
+        setup: &EngineSetup,
+        world: &World,
+        mut speeds: Vec<f64>,
+    ) -> Vec<f64> {
+        let group_of = |a: usize| -> Option<usize> {
+            let d = setup.actuators[a].dynamics.as_ref()?;
+            self.group_signals.iter().position(|&s| s == d.signal)
+        };
+        let stuck: Vec<usize> = (0..setup.actuators.len())
+            .filter(|&a| {
+                self.tips[a].is_some()
+                    && !carries_moving(world, a)
+                    && group_of(a).is_some_and(|g| self.group_stick[g] > 0)
+            })
+            .collect();
+        let mut groups: Vec<usize> = stuck.iter().filter_map(|&a| group_of(a)).collect();
+        groups.sort_unstable();
+        groups.dedup();
+        self.holding = false;
+        if groups.len() < 2 || !self.held() {
+            self.internal.iter_mut().for_each(|l| *l = 0.0);
+            return speeds;
+        }
+        // Velocity v_a + r_a K_a λ_a after the push (r_a the step's velocity
+        // reach, K_a the force gain): one common v* with Σ λ = 0.
+        let weight = |a: usize| -> f64 {
+            let (Some(tip), Some(d)) = (&self.tips[a], &setup.actuators[a].dynamics) else {
+                return 0.0;
+            };
+            1.0 / (tip.velocity_reach() * d.model.force_gain)
+        };
+        let total: f64 = stuck.iter().map(|&a| weight(a)).sum();
+        if !(total.is_finite() && total > 0.0) {
+            self.internal.iter_mut().for_each(|l| *l = 0.0);
+            return speeds;
+        }
+        let common = stuck.iter().map(|&a| weight(a) * speeds[a]).sum::<f64>() / total;
+        let push: Vec<f64> = stuck
+            .iter()
+            .map(|&a| weight(a) * (common - speeds[a]))
+            .collect();
+        // Held only within static friction: a group whose tips would need
+        // more than Σ μ_s N to stay with the others parts from them, and the
+        // solver's fight shows it the way out (group_friction).
+        let within = groups.iter().all(|&g| {
+            let load: f64 = stuck
+                .iter()
+                .zip(&push)
+                .filter(|(&a, _)| group_of(a) == Some(g))
+                .map(|(&a, &p)| self.tip_force[a] + self.internal[a] + p)
+                .sum();
+            load.abs() <= self.group_limit[g]
+        });
+        if !within {
+            self.internal.iter_mut().for_each(|l| *l = 0.0);
+            return speeds;
+        }
+        for (&a, &p) in stuck.iter().zip(&push) {
+            let (Some(tip), Some(d)) = (self.tips[a].as_mut(), &setup.actuators[a].dynamics) else {
+                continue;
+            };
+            tip.nudge(p * d.model.force_gain);
+            self.internal[a] += p;
+            speeds[a] = common;
+        }
+        for a in 0..self.internal.len() {
+            if !stuck.contains(&a) {
+                self.internal[a] = 0.0;
+            }
+        }
+        self.holding = true;
         speeds
     }
 
@@ -328,7 +476,8 @@ impl TipDrives {
             } else {
                 0.0
             };
-            self.forcing[a] = dyn_.model.force_gain * forces[a] + inertial;
+            self.tip_force[a] = forces[a];
+            self.forcing[a] = dyn_.model.force_gain * (forces[a] + self.internal[a]) + inertial;
         }
         self.average_over_signals(setup);
     }
@@ -361,12 +510,16 @@ impl TipDrives {
                 .map(|&i| Vector::from(samples[i].sliding).dot(axis))
                 .sum::<f64>()
                 / touching.len() as f64;
+            self.group_limit[g] = touching
+                .iter()
+                .map(|&i| static_limit(setup, world, i, samples[i].normal_force))
+                .sum();
             let previous = self.group_sliding[g];
             if sliding.abs() > tracker.v_tol() {
                 self.group_sliding[g] = sliding;
             }
             let stick = if self.group_stick[g] > 0 {
-                let (needed, on_tip_sign) = group_force(
+                let force = group_force(
                     setup,
                     world,
                     tracker,
@@ -375,10 +528,18 @@ impl TipDrives {
                     moving_accel,
                     axis,
                 );
-                let limit: f64 = touching
-                    .iter()
-                    .map(|&i| static_limit(setup, world, i, samples[i].normal_force))
-                    .sum();
+                let on_tip_sign = force.sign;
+                let needed = if self.holding {
+                    // The constraint force on the group's tips, on the body.
+                    let mut actuators: Vec<usize> =
+                        touching.iter().map(|&i| world.driven[i].actuator).collect();
+                    actuators.dedup();
+                    let internal: f64 = actuators.iter().map(|&a| self.internal[a]).sum();
+                    force.share + on_tip_sign * internal
+                } else {
+                    force.measured
+                };
+                let limit = self.group_limit[g];
                 if needed.abs() > limit {
                     // Kinetic friction continues the static one: the tip
                     // surface slides against the force on the tip's body.
@@ -510,9 +671,22 @@ fn axis_velocities(world: &World, samples: &[ContactSample], a: usize) -> [f64; 
 }
 
 /// The friction force the contacts `group` must put on the moving body
-/// along `axis` (momentum balance minus every other driven contact's
-/// measured force), N, and the sign that turns it into the force on the
-/// tips' body.
+/// along `axis`, N, two ways, and the sign that turns a force on the body
+/// into the force on the tips' body:
+///
+/// - `measured`: the momentum balance less every other driven contact's
+///   force, kinetic where it slips and as the solver left it where it
+///   sticks;
+/// - `share`: the balance less the slipping contacts' kinetic friction,
+///   as the group's share among the actuators that stick (the load
+///   [`tip_forces`] feeds the tips).
+///
+/// With one sticking group (the tripod's legs on one signal) the two are
+/// the same number. With several, how the solver splits the load between
+/// rigid contacts is arbitrary: `measured` sees the fight of tips that
+/// part (how a group breaks away while stepping), `share` plus the
+/// constraint force of [`TipDrives::hold_together`] is the load of tips
+/// held together.
 fn group_force(
     setup: &EngineSetup,
     world: &World,
@@ -521,11 +695,14 @@ fn group_force(
     group: &[usize],
     moving_accel: Vector,
     axis: Vector,
-) -> (f64, f64) {
+) -> GroupForce {
     let mass = world.bodies[world.moving].mass();
     let total = mass * (moving_accel - Vector::from(setup.world.gravity)).dot(axis);
     let mut others = 0.0;
+    let mut slipping = 0.0;
     let mut sign = 1.0;
+    let mut mine: Vec<usize> = Vec::new();
+    let mut stuck_others: Vec<usize> = Vec::new();
     for (i, d) in world.driven.iter().enumerate() {
         let f = contact_force(setup, world, tracker, samples, i, axis);
         let on_body = if d.body == world.moving {
@@ -537,11 +714,31 @@ fn group_force(
         };
         if group.contains(&i) {
             sign = if d.body == world.moving { 1.0 } else { -1.0 };
+            if !mine.contains(&d.actuator) {
+                mine.push(d.actuator);
+            }
         } else {
             others += on_body;
+            if !tracker.sticks(i) {
+                slipping += on_body;
+            } else if samples[i].touching && !stuck_others.contains(&d.actuator) {
+                stuck_others.push(d.actuator);
+            }
         }
     }
-    (total - others, sign)
+    let share = mine.len() as f64 / (mine.len() + stuck_others.len()) as f64;
+    GroupForce {
+        measured: total - others,
+        share: (total - slipping) * share,
+        sign,
+    }
+}
+
+/// What [`group_force`] finds.
+struct GroupForce {
+    measured: f64,
+    share: f64,
+    sign: f64,
 }
 
 /// Friction force on driven contact `i`'s tip body along `axis`, N: the

@@ -81,7 +81,19 @@ pub struct ContactTracker {
     v_tol_rate: f64,
     /// The step last measured, s.
     step: f64,
+    /// Per contact: how far it has slid since it last stuck, world frame,
+    /// m (zero while it slips): the creep a stuck contact's anchor takes
+    /// back ([`Self::anchor_velocity`]).
+    drift: Vec<Vector>,
 }
+
+/// Time over which a sticking contact's anchor takes back its creep, in
+/// base steps ([`ContactTracker::anchor_velocity`]).
+pub const ANCHOR_STEPS: f64 = 10.0;
+
+/// The largest anchor velocity, as a fraction of `v_tol`: the correction
+/// must never by itself read as slip.
+pub const ANCHOR_SHARE: f64 = 0.5;
 
 impl ContactTracker {
     /// `n` contacts, all sticking (at rest) to begin with; `v_tol_rate`
@@ -101,6 +113,7 @@ impl ContactTracker {
             hold_span,
             v_tol_rate,
             step: dt,
+            drift: vec![Vector::ZERO; n],
         }
     }
 
@@ -119,6 +132,43 @@ impl ContactTracker {
             self.body_rate[i] = Vector::ZERO;
             self.slides_through[i] = false;
             self.slipping_steps[i] = 0;
+            self.drift[i] = Vector::ZERO;
+        }
+    }
+
+    /// After a step of `h` s whose stick/slip states are final (the group
+    /// law included): add each sticking contact's sliding over the step
+    /// to its drift; a slipping or free contact has none.
+    pub fn note_drift(&mut self, samples: &[ContactSample], h: f64) {
+        for (i, s) in samples.iter().enumerate() {
+            self.drift[i] = if s.touching && self.stick[i] {
+                self.drift[i] + Vector::from(s.sliding) * h
+            } else {
+                Vector::ZERO
+            };
+        }
+    }
+
+    /// The velocity, m/s, to add to sticking contact `i`'s tip surface in
+    /// the solver (not in what is measured) so that its creep since it
+    /// stuck is taken back over [`ANCHOR_STEPS`] base steps of `base` s,
+    /// at most [`ANCHOR_SHARE`] of `v_tol` for a step of `h` s.
+    ///
+    /// Rapier's friction is a velocity constraint solved in a few
+    /// iterations, so a "stuck" contact keeps a residual slide below
+    /// `v_tol` that nothing takes back. On the lab stage under held
+    /// voltages that residual walked the stage 0.16–0.2 µm/s (about 0.2 µm
+    /// in 1.2 s), while Coulomb's stick allows none: at nanometre targets
+    /// it broke the ±5 nm hold within 20 ms. The anchor is a Baumgarte
+    /// term on the stick constraint's position: the surface slides back
+    /// by what it crept, a slow shift the measured sliding still sees.
+    pub fn anchor_velocity(&self, i: usize, base: f64, h: f64) -> Vector {
+        let v = self.drift[i] / (ANCHOR_STEPS * base);
+        let cap = ANCHOR_SHARE * self.v_tol_rate * h;
+        if v.length() > cap {
+            v * (cap / v.length())
+        } else {
+            v
         }
     }
 

@@ -55,6 +55,10 @@ pub struct TipContact {
     /// While slipping: direction in which the tip surface slides over the
     /// other body (world frame, unit); `None` while sticking.
     pub slip: Option<Vector>,
+    /// While sticking: the anchor's correction added to `velocity` in the
+    /// solver only ([`super::contacts::ContactTracker::anchor_velocity`]),
+    /// world frame, m/s.
+    pub anchor: Vector,
 }
 
 /// Target speed that makes the friction solve saturate along `K_t ŝ`, m/s:
@@ -163,7 +167,7 @@ impl PhysicsHooks for TipHooks {
         let tangential = |v: Vector| v - n * n.dot(v);
         for contact in manifold.solver_contacts.iter_mut() {
             contact.tangent_velocity = match tip.slip {
-                None => tangential(tip.velocity) * sign,
+                None => tangential(tip.velocity + tip.anchor) * sign,
                 Some(dir) => {
                     // Sliding of body 1 over body 2.
                     let s = dir * sign;

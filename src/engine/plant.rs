@@ -63,6 +63,7 @@ impl<'a> EnginePlant<'a> {
         }
         let mut stepper = Stepper::new(setup).map_err(|e| PlantError(e.to_string()))?;
         stepper.settle();
+        stepper.rest_tips(&volts_start);
         let origin = stepper.position_y();
         Ok(EnginePlant {
             stepper,
@@ -89,7 +90,8 @@ impl CyclePlant for EnginePlant<'_> {
         } else {
             command.duration
         };
-        self.stepper.set_program(self.time, volts, cross);
+        self.stepper
+            .set_program(self.time, volts, cross, command.mode != Mode::Step);
         let (start, mut t) = (self.time, self.time);
         let mut out = Vec::with_capacity(times.len());
         for &s in times {
@@ -105,6 +107,7 @@ impl CyclePlant for EnginePlant<'_> {
         }
         self.time = start + length;
         self.volts = end;
+
         Ok(out)
     }
 

@@ -135,6 +135,18 @@ pub fn integration_parameters(setup: &EngineSetup) -> IntegrationParameters {
     }
 }
 
+/// Gaps below this fraction of a base step are not stepped
+/// (`Stepper::drive_between`). A closed loop's clock sums interval
+/// lengths, and its interval ends fall off the base grid by rounding: the
+/// lab stage's 1e-6 s grid met an interval end 1.006e-15 s past a grid
+/// point, above the old bound of 1e-9 base steps. Rapier's contact forces
+/// are impulses over the step, so that sliver step read 13 966 N of normal
+/// force against the stage's 0.019 N, the stacks' forcing kicked one tip
+/// to 0.85 m/s, and the held stage ran away at 0.5 mm/s (docs/control.md).
+/// Rounding in a clock of 1e3 s is below 1e-12 s; the shortest step a run
+/// takes on purpose is `engine.min_dt`, at least 1e-3 base steps.
+pub const SLIVER: f64 = 1e-6;
+
 /// A step shorter than the last by more than this factor gets its warm
 /// start scaled ([`Simulation::step`]). Measured on the single-mode stage
 /// at γ_c = 1.1 rad (2e-5 s base step, 1e-7 s floor): v̄ off model B by
@@ -622,13 +634,14 @@ impl<'a> Stepper<'a> {
 
     /// Drive from `t0` to `t1` on the base grid (multiples of `engine.dt`),
     /// with a shorter first or last step where `t0` or `t1` falls between
-    /// grid points.
+    /// grid points. A gap shorter than [`SLIVER`] base steps, to `t1` or
+    /// to a grid point, is no step: it is rounding in the caller's clock.
     pub(super) fn drive_between(&mut self, t0: f64, t1: f64) {
         let dt = self.setup.world.solver.dt;
         let mut t = t0;
-        while t1 - t > 1e-9 * dt {
-            let next = ((t / dt + 1e-9).floor() + 1.0) * dt;
-            let end = if next > t1 - 1e-9 * dt { t1 } else { next };
+        while t1 - t > SLIVER * dt {
+            let next = ((t / dt + SLIVER).floor() + 1.0) * dt;
+            let end = if next > t1 - SLIVER * dt { t1 } else { next };
             self.advance(t, end);
             t = end;
         }
@@ -646,8 +659,15 @@ impl<'a> Stepper<'a> {
         origin: f64,
         volts: Vec<crate::piezo::SampledSignal>,
         cross: Option<Vec<crate::piezo::SampledSignal>>,
+        held: bool,
     ) {
-        self.drives.set_program(origin, volts, cross);
+        self.drives.set_program(origin, volts, cross, held);
+    }
+
+    /// Put the voltage-driven tips at rest under `volts` (V, one per
+    /// signal; [`super::actuation::TipDrives::rest_under`]).
+    pub(super) fn rest_tips(&mut self, volts: &[f64]) {
+        self.drives.rest_under(self.setup, volts);
     }
 
     /// The moving body's velocity along the device's y axis, m/s.
@@ -780,6 +800,7 @@ impl<'a> Stepper<'a> {
         let mut samples = self.solve(&tips, self.gravity);
         self.drives
             .measure(setup, &self.world, &mut self.tracker, &mut samples, h);
+        self.tracker.note_drift(&samples, h);
         self.last = samples;
     }
 
@@ -901,6 +922,11 @@ fn tip_contacts(
                 velocity: axis * speed,
                 friction: mu * a.friction_scale,
                 slip: direction.filter(|_| slipping),
+                anchor: if slipping || !drives.held() {
+                    Vector::ZERO
+                } else {
+                    tracker.anchor_velocity(i, setup.world.solver.dt, h)
+                },
             }
         })
         .collect()

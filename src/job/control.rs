@@ -127,6 +127,39 @@ impl RomPlant {
             .collect()
     }
 
+    /// The second neutral direction of a body stuck to several actuators
+    /// on the base (the stage's stacks), in [`MapPlant::state`]'s layout:
+    /// a self-equilibrated change of their static deflections,
+    /// `Σ ω_i² δy_i = 0` (each stack's static force is `ω_i² y_i / K_f`
+    /// less its drive, so the stage feels no net force), which nothing
+    /// restores while they all stick: the internal preload between two
+    /// stuck stacks is wherever the past left it. Its multiplier is 1 by
+    /// construction. `None` for one actuator or the tripod's legs.
+    pub fn internal_shift(&self) -> Option<Vec<f64>> {
+        let body_frame = matches!(self.plant.mechanics, Mechanics::Tripod(_));
+        if body_frame || self.tips.len() < 2 {
+            return None;
+        }
+        let w2: Vec<f64> = (0..self.tips.len())
+            .map(|i| self.plant.tip_model(i).omega.powi(2))
+            .collect();
+        let mut tips = vec![0.0; 2 * self.tips.len()];
+        tips[0] = w2[1];
+        tips[2] = -w2[0];
+        let volts = if self.track_offset {
+            self.carry_gain.len()
+        } else {
+            0
+        };
+        let scale = w2[0].max(w2[1]);
+        Some(
+            std::iter::once(0.0)
+                .chain(tips.iter().map(|t| t / scale))
+                .chain(std::iter::repeat_n(0.0, volts))
+                .collect(),
+        )
+    }
+
     /// The same plant with its voltages in its state (a loop that scans).
     pub fn tracking_offset(mut self) -> Self {
         self.track_offset = true;
@@ -622,8 +655,8 @@ pub struct Settled {
     clock: Clock,
     fixed: DVector<f64>,
     residual: f64,
-    /// The neutral direction's plant and controller parts, if any.
-    neutral: Option<(Vec<f64>, Vec<f64>)>,
+    /// The neutral directions' plant and controller parts.
+    neutral: Vec<(Vec<f64>, Vec<f64>)>,
     /// The perturbation of the observed decay, a fraction of each scale.
     epsilon: f64,
 }
@@ -646,13 +679,13 @@ impl Settled {
             cycle: cycles,
             time: rec.end_time(),
         };
-        Settled::at(plant, chain, c.as_mut(), clock, None)
+        Settled::at(plant, chain, c.as_mut(), clock, Vec::new())
     }
 
     /// The fixed point of the loop as it stands (`controller` in the
     /// state that ran it), by Newton's method.
-    /// With `neutral` (plant and controller parts), the map is taken
-    /// modulo that direction ([`StepMap::with_neutral`]) and perturbed by
+    /// With `neutral` directions (plant and controller parts), the map is
+    /// taken modulo them ([`StepMap::with_neutral`]) and perturbed by
     /// 1e-6 of each scale (a scan loop's rate limit is a few nm per
     /// sample); else by 1e-4.
     pub fn at(
@@ -660,11 +693,11 @@ impl Settled {
         chain: SensorChain,
         controller: &mut dyn Controller,
         clock: Clock,
-        neutral: Option<(Vec<f64>, Vec<f64>)>,
+        neutral: Vec<(Vec<f64>, Vec<f64>)>,
     ) -> Result<Self, JobError> {
         let (mut p, mut q) = (plant.clone(), chain.clone());
         let mut map = StepMap::new(&mut p, controller, &mut q, clock);
-        if let Some((a, b)) = &neutral {
+        for (a, b) in &neutral {
             map = map.with_neutral_parts(a, b);
         }
         let x = map.current();
@@ -675,7 +708,7 @@ impl Settled {
             clock,
             fixed,
             residual,
-            epsilon: if neutral.is_some() { 1e-6 } else { 1e-4 },
+            epsilon: if neutral.is_empty() { 1e-4 } else { 1e-6 },
             neutral,
         })
     }
@@ -697,10 +730,9 @@ impl Settled {
         fd_step: f64,
     ) -> StepMap<'a> {
         let map = StepMap::new(p, c, q, self.clock).with_fd_step(fd_step);
-        match &self.neutral {
-            Some((a, b)) => map.with_neutral_parts(a, b),
-            None => map,
-        }
+        self.neutral
+            .iter()
+            .fold(map, |m, (a, b)| m.with_neutral_parts(a, b))
     }
 
     /// The step map's multipliers at the fixed point for `controller` (the
@@ -1225,7 +1257,8 @@ pub fn velocity_job(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(VelocityReport, LoopRecord), JobError> {
     progress("open-loop map");
-    let map = amplitude_map(plan)?;
+    // A negative command holds on the reversed drive's branch.
+    let map = signed_map(plan, if target < 0.0 { -1.0 } else { 1.0 })?;
     let (controller, inverse) = velocity_controller(plan, &map, target)?;
     let plant = RomPlant::new(plan, &plan.device.built)?;
     progress("closed loop");
@@ -1434,7 +1467,7 @@ pub fn position_controller(
     target: f64,
     window: f64,
 ) -> Result<crate::control::position::PositionController, JobError> {
-    use crate::control::position::{PositionController, PositionSettings};
+    use crate::control::position::{Notch, PositionController, PositionSettings};
     let (forward, backward) = rayon::join(|| signed_map(plan, 1.0), || signed_map(plan, -1.0));
     let (forward, backward) = (forward?, backward?);
     let c = &plan.control;
@@ -1481,8 +1514,49 @@ pub fn position_controller(
         slip_time: c.slip_time,
         period,
         amplitude_limit: c.amplitude_limit,
+        scan_notch: match c.notch {
+            Some(0.0) => None,
+            Some(f) => Some(f),
+            None => stuck_mode(&plan.device.nominal).map(|w| w / std::f64::consts::TAU),
+        }
+        .filter(|&f| f < 0.5 * c.rate)
+        .map(|frequency| Notch {
+            frequency,
+            pole_radius: c.notch_pole,
+        }),
     };
     Ok(PositionController::new(settings, forward, backward))
+}
+
+/// The natural frequency of the plant's body stuck to every actuator,
+/// rad/s: what a scan's feedback drives (`None` for prescribed tips or a
+/// mode that does not exist).
+///
+/// - Stage (MODEL §4): stacks `ÿ_i + 2ζω_i ẏ_i + ω_i² y_i = −K_f f_i +
+///   K_V,i V_i`, the stage `M ÿ = Σ f_i`, all moving with the stage: one
+///   mode `(n + K_f M) ÿ + … + Σ ω_i² y = …`, ω² = Σ ω_i² / (n + K_f M).
+///   The lab stage: 2622 Hz (its stacks alone: 4147 and 6150 Hz).
+/// - Tripod (MODEL §3): the legs carried by the body, `ÿ_p + 2ζω ẏ_p +
+///   ω² y_p = K₁ ÿ_b + K₂ F/3 + K₃ V`, stuck to the track so that `ÿ_b =
+///   −ÿ_p` and `F = M ÿ_b`: ω² = ω² / (1 + K₁ + K₂ M/3).
+pub fn stuck_mode(plant: &Plant) -> Option<f64> {
+    if !plant.voltage_driven() {
+        return None;
+    }
+    let mass = plant.mechanics.system().mass;
+    let w2 = match plant.mechanics {
+        Mechanics::Stage(_) => {
+            let n = plant.tips.len() as f64;
+            let kf = plant.tips.first()?.force_gain;
+            let sum: f64 = plant.tips.iter().map(|t| t.omega * t.omega).sum();
+            sum / (n + kf * mass)
+        }
+        Mechanics::Tripod(_) => {
+            let t = plant.tips.first()?;
+            t.omega * t.omega / (1.0 + t.accel_gain + t.force_gain * mass / 3.0)
+        }
+    };
+    (w2.is_finite() && w2 > 0.0).then(|| w2.sqrt())
 }
 
 /// A closed-loop move to `target` m (from the start) inside ±`window` m on
@@ -1503,17 +1577,6 @@ pub fn position_job(
     if !plant.can_scan() {
         return Err(JobError::Engine(format!(
             "{}: position control scans with the actuators' slow deflection, which the reduced-order model's prescribed tips cannot (they follow the periodic waveform): use voltage-driven tips (tripod.tip / stage.tip = \"voltage\")",
-            plan.source.display()
-        )));
-    }
-    if engine == LoopEngine::ThreeD {
-        // Measured on the lab stage: the 3-D stage follows the stepping
-        // (within 20 % of the ROM at ±0.5 amplitude) and holds still under a
-        // held deflection after steps, but after a few hundred scan samples
-        // it runs away on its own (0.5 mm/s with the voltages held), which
-        // no friction law allows: a co-simulation fault, not physics.
-        return Err(JobError::Engine(format!(
-            "{}: position control on the 3-D engine (--engine 3d) is not available yet: in the scan phase the engine's stage runs away under held voltages (a co-simulation fault under investigation, docs/control.md); use --engine rom, or --velocity with --engine 3d",
             plan.source.display()
         )));
     }
@@ -1562,8 +1625,12 @@ pub fn position_job(
             cycle: start.cycle + extra.cycles.len(),
             time: extra.end_time(),
         };
-        let neutral = (p.actuator_shift(), scan.actuator_shift());
-        Settled::at(p, chain, &mut scan, clock, Some(neutral)).and_then(|s| s.stability(&scan))
+        let mut neutral = vec![(p.actuator_shift(), scan.actuator_shift())];
+        if let Some(d) = p.internal_shift() {
+            let none = vec![0.0; scan.actuator_shift().len()];
+            neutral.push((d, none));
+        }
+        Settled::at(p, chain, &mut scan, clock, neutral).and_then(|s| s.stability(&scan))
     };
     let figures: Vec<MoveFigures> = runs
         .iter()
@@ -1614,4 +1681,197 @@ pub fn position_job(
         seeds: if seeds >= 2 { seed_moves } else { Vec::new() },
     };
     Ok((report, first))
+}
+
+/// One plant error of the robustness table: what a row changes in the
+/// scene as built (`--set` edits of `[imperfections]`, which the
+/// controller, designed on the nominal plant, does not see), or the
+/// command reversed (the forward/backward asymmetry).
+#[derive(Clone, Copy, Debug)]
+pub struct RobustnessCase {
+    /// The row's label.
+    pub label: &'static str,
+    /// The edits of the scene.
+    pub sets: &'static [&'static str],
+    /// Whether the row runs the command reversed.
+    pub reversed: bool,
+}
+
+/// The rows of the robustness table (issue 30): the nominal plant, the
+/// actuators' natural frequency ±5 % and voltage gain ±10 %, μ_k ±20 %,
+/// the moving mass ±20 %, a track tilted ±2° that the scene does not
+/// state, and the command reversed.
+pub const ROBUSTNESS_ROWS: [RobustnessCase; 12] = [
+    RobustnessCase {
+        label: "nominal",
+        sets: &[],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "frequency −5 %",
+        sets: &["imperfections.omega_scale=[0.95, 0.95]"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "frequency +5 %",
+        sets: &["imperfections.omega_scale=[1.05, 1.05]"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "gain −10 %",
+        sets: &["imperfections.gain=[0.9, 0.9]"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "gain +10 %",
+        sets: &["imperfections.gain=[1.1, 1.1]"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "μ_k −20 %",
+        sets: &["imperfections.mu_k_scale=0.8"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "μ_k +20 %",
+        sets: &["imperfections.mu_k_scale=1.2"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "mass −20 %",
+        sets: &["imperfections.mass_scale=0.8"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "mass +20 %",
+        sets: &["imperfections.mass_scale=1.2"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "tilt −2°",
+        sets: &["imperfections.tilt=-0.03490658503988659"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "tilt +2°",
+        sets: &["imperfections.tilt=0.03490658503988659"],
+        reversed: false,
+    },
+    RobustnessCase {
+        label: "reversed command",
+        sets: &[],
+        reversed: true,
+    },
+];
+
+/// One row of the robustness table.
+#[derive(Clone, Debug, Serialize)]
+pub struct RobustnessRow {
+    /// The plant error.
+    pub label: String,
+    /// The scene edits it makes.
+    pub sets: Vec<String>,
+    /// The command the row ran (m/s or m).
+    pub command: f64,
+    /// Whether the loop is stable: the step map's spectral radius below 1
+    /// (`None` where no step map was found); for a move, also whether it
+    /// settled and held.
+    pub stable: Option<bool>,
+    /// The step map's spectral radius, if found.
+    pub spectral_radius: Option<f64>,
+    /// Velocity hold: `(v̄ − command)/command`; move: the stepping v̄
+    /// against the profile's velocity limit.
+    pub velocity_error: f64,
+    /// Velocity hold: when the per-cycle v̄ last entered ±1 % of the
+    /// command and stayed; move: the settle time. s.
+    pub settle_time: Option<f64>,
+    /// Move: whether it settled in the window and held it 100 ms.
+    pub in_window: Option<bool>,
+    /// Move: the final error, m.
+    pub final_error: Option<f64>,
+    /// Why the row could not run, if it could not.
+    pub error: Option<String>,
+}
+
+/// When a velocity hold's per-cycle v̄ entered `±tolerance` of `target`
+/// for good, s (`None`: never).
+pub fn velocity_settle_time(record: &LoopRecord, target: f64, tolerance: f64) -> Option<f64> {
+    let ok = |c: &crate::control::closed_loop::CycleRecord| {
+        (c.mean_velocity / target - 1.0).abs() <= tolerance
+    };
+    let cycles = &record.cycles;
+    let last_bad = cycles.iter().rposition(|c| !ok(c));
+    match last_bad {
+        None => cycles.first().map(|c| c.time),
+        Some(k) if k + 1 < cycles.len() => Some(cycles[k + 1].time),
+        Some(_) => None,
+    }
+}
+
+/// The robustness table of a velocity hold (`position: false`, command in
+/// m/s) or a move (command in m): each row's plan from `plan_for` (the
+/// scene with the row's edits), the same controller design on the nominal
+/// plant, one noise seed.
+pub fn robustness_job(
+    plan_for: &(dyn Fn(&[String]) -> Result<Plan, String> + Sync),
+    command: f64,
+    window: f64,
+    position: bool,
+    engine: LoopEngine,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Vec<RobustnessRow> {
+    ROBUSTNESS_ROWS
+        .iter()
+        .map(|row| {
+            progress(row.label);
+            let sets: Vec<String> = row.sets.iter().map(|s| s.to_string()).collect();
+            let command = if row.reversed { -command } else { command };
+            let mut out = RobustnessRow {
+                label: row.label.to_string(),
+                sets: sets.clone(),
+                command,
+                stable: None,
+                spectral_radius: None,
+                velocity_error: f64::NAN,
+                settle_time: None,
+                in_window: None,
+                final_error: None,
+                error: None,
+            };
+            let plan = match plan_for(&sets) {
+                Ok(p) => p,
+                Err(e) => {
+                    out.error = Some(e);
+                    return out;
+                }
+            };
+            let radius = |s: &LoopSummary| s.stability.as_ref().map(|s| s.spectral_radius);
+            if position {
+                match position_job(&plan, command, window, 1, engine, &|_| {}) {
+                    Ok((r, _)) => {
+                        out.spectral_radius = radius(&r.run);
+                        let limit = r.settings.velocity_limit;
+                        out.velocity_error = r.mean_velocity.abs() / limit - 1.0;
+                        out.settle_time = r.settle_time;
+                        out.in_window = Some(r.in_window);
+                        out.final_error = Some(r.final_error);
+                        out.stable =
+                            Some(r.in_window && out.spectral_radius.is_none_or(|rho| rho < 1.0));
+                    }
+                    Err(e) => out.error = Some(e.to_string()),
+                }
+            } else {
+                match velocity_job(&plan, command, 1, false, engine, &|_| {}) {
+                    Ok((r, rec)) => {
+                        out.spectral_radius = radius(&r.run);
+                        out.stable = out.spectral_radius.map(|rho| rho < 1.0);
+                        out.velocity_error = r.velocity_error;
+                        out.settle_time = velocity_settle_time(&rec, command, 0.01);
+                    }
+                    Err(e) => out.error = Some(e.to_string()),
+                }
+            }
+            out
+        })
+        .collect()
 }

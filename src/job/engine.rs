@@ -28,6 +28,13 @@ pub fn engine_plan(plan: &Plan) -> Result<&EnginePlan, JobError> {
     // run compared against a reduced-order model under another law would
     // report the law's difference as the engine's.
     super::require_coulomb(plan, "the 3-D engine's contact hooks")?;
+    let mass = |p: &crate::plan::Plant| p.mechanics.system().mass;
+    if mass(&plan.device.built) != mass(&plan.device.nominal) {
+        return Err(JobError::Engine(format!(
+            "{}: imperfections.mass_scale acts on the reduced-order model only: the 3-D engine takes its masses from the URDF (edit the model's <mass>, or set engine.payload_mass); allowed with the 3-D engine: 1",
+            plan.source.display()
+        )));
+    }
     plan.engine.as_ref().ok_or_else(|| JobError::Engine(format!(
         "{}: no [engine] section: the 3-D engine needs engine.model, engine.actuators and engine.dt",
         plan.source.display()

@@ -114,6 +114,9 @@ pub struct TipIntegrator {
     pub state: TipState,
     /// The next step starts after a jump of the forcing.
     restart: bool,
+    /// How the last step's end acceleration, velocity and deflection move
+    /// per m/s² of extra forcing in it (1/s⁰, s, s²): see [`Self::nudge`].
+    reach: [f64; 3],
 }
 
 impl TipIntegrator {
@@ -125,6 +128,7 @@ impl TipIntegrator {
             model,
             state: TipState { y, v: 0.0, a: 0.0 },
             restart: false,
+            reach: [0.0; 3],
         }
     }
 
@@ -160,7 +164,9 @@ impl TipIntegrator {
         let rhs = m.voltage_gain * volts + forcing + beta * relative_accel
             - 2.0 * z * w * (v + 0.5 * dt * a_old)
             - w * w * (y + dt * v + 0.25 * dt * dt * a_old);
-        let a_new = rhs / (1.0 + beta + 2.0 * c * z * w * dt + 0.5 * c * w * w * dt * dt);
+        let den = 1.0 + beta + 2.0 * c * z * w * dt + 0.5 * c * w * w * dt * dt;
+        let a_new = rhs / den;
+        self.reach = [1.0 / den, dt * c / den, 0.5 * dt * dt * c / den];
         let v_new = v + dt * (0.5 * a_old + c * a_new);
         let y_new = y + dt * v + 0.5 * dt * dt * (0.5 * a_old + c * a_new);
         self.state = TipState {
@@ -169,6 +175,26 @@ impl TipIntegrator {
             a: a_new,
         };
         self.state
+    }
+}
+
+impl TipIntegrator {
+    /// How far the last step's end velocity moves per m/s² of extra
+    /// forcing in that step, s.
+    pub fn velocity_reach(&self) -> f64 {
+        self.reach[1]
+    }
+
+    /// Add `forcing` m/s² to the last step's forcing, as if it had been
+    /// there (its implicit update, with the same added mass): the end
+    /// state moves along the step's own response. A constraint force
+    /// found after the step (tips stuck to one rigid body,
+    /// [`crate::engine::actuation`]) enters this way.
+    pub fn nudge(&mut self, forcing: f64) {
+        let [a, v, y] = self.reach;
+        self.state.a += a * forcing;
+        self.state.v += v * forcing;
+        self.state.y += y * forcing;
     }
 }
 

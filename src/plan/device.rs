@@ -180,7 +180,9 @@ pub fn resolve(scene: &Scene, path: &Path) -> Result<DevicePlan, PlanError> {
 }
 
 /// The plant as designed: the scene without the imperfections of its
-/// actuators and amplifier. The mass distribution (`com_offset`) is kept:
+/// actuators and amplifier, and without the friction, mass and tilt
+/// errors (what a controller designed on it does not know). The mass
+/// distribution (`com_offset`) is kept:
 /// model B's steady loads, from which `V_friction` is designed, and the
 /// held-on-track check see the body as built.
 fn nominal_plant(built: &Plant, scene: &Scene, path: &Path) -> Result<Plant, PlanError> {
@@ -274,19 +276,23 @@ fn mechanics(
     com_offset_y: f64,
 ) -> Mechanics {
     let (f, t) = (&scene.friction, &scene.track);
+    // The friction, mass and tilt errors of `[imperfections]` (1, 1 and 0
+    // for the nominal plant).
+    let m = &scene.imperfections;
+    let (mu_k, tilt) = (f.mu_k * m.mu_k_scale, t.tilt + m.tilt);
     match scene.device {
         DeviceKind::Tripod => Mechanics::Tripod(StepperParams {
-            total_mass: scene.tripod.total_mass,
-            mu_k: f.mu_k,
+            total_mass: scene.tripod.total_mass * m.mass_scale,
+            mu_k,
             mu_s: f.mu_s,
-            tilt: t.tilt,
+            tilt,
             drive,
         }),
         DeviceKind::Stage => Mechanics::Stage(StageParams {
-            mass: scene.stage.mass,
-            mu_k: f.mu_k,
+            mass: scene.stage.mass * m.mass_scale,
+            mu_k,
             mu_s: f.mu_s,
-            tilt: t.tilt,
+            tilt,
             contact_angle: scene.stage.contact_angle,
             preload: scene.stage.preload,
             com_offset_y,

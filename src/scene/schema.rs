@@ -221,6 +221,21 @@ pub struct Imperfections {
     /// omitted = none.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sphere_height: Option<Vec<f64>>,
+    /// Actual over nominal kinetic friction coefficient `friction.mu_k`, in
+    /// [0.5, 2], the actual one at most `friction.mu_s` (wear, humidity,
+    /// a surface the controller was not tuned on; ROM and 3-D). μ_s is
+    /// kept. 1 = none.
+    pub mu_k_scale: f64,
+    /// Actual over nominal moving mass (`tripod.total_mass`,
+    /// `stage.mass`: a payload the controller does not know of), in
+    /// [0.5, 2]. The reduced-order model only: the 3-D engine takes its
+    /// masses from the URDF and refuses a scale (edit the model's
+    /// `<mass>` or set `engine.payload_mass`). 1 = none.
+    pub mass_scale: f64,
+    /// Tilt of the track the scene does not state, rad, within ±0.2,
+    /// added to `track.tilt` in the plant as built (a track levelled
+    /// badly; ROM and 3-D). 0 = none.
+    pub tilt: f64,
 }
 
 impl Default for Imperfections {
@@ -238,6 +253,9 @@ impl Default for Imperfections {
             coupling: [0.0, 0.0],
             com_offset: [0.0, 0.0],
             sphere_height: None,
+            mu_k_scale: 1.0,
+            mass_scale: 1.0,
+            tilt: 0.0,
         }
     }
 }

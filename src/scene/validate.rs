@@ -765,6 +765,34 @@ impl Scene {
                 "parametric coupling only: with a measured voltage.frf the plant's coupling is the table",
             )?;
         }
+        c.check(
+            "imperfections.mu_k_scale",
+            m.mu_k_scale,
+            (0.5..=2.0).contains(&m.mu_k_scale),
+            "a factor in [0.5, 2]",
+        )?;
+        let mu_k = self.friction.mu_k * m.mu_k_scale;
+        c.check(
+            "imperfections.mu_k_scale",
+            m.mu_k_scale,
+            mu_k <= self.friction.mu_s,
+            &format!(
+                "a factor that keeps the actual μ_k = {mu_k} at most friction.mu_s = {}",
+                self.friction.mu_s
+            ),
+        )?;
+        c.check(
+            "imperfections.mass_scale",
+            m.mass_scale,
+            (0.5..=2.0).contains(&m.mass_scale),
+            "a factor in [0.5, 2]",
+        )?;
+        c.check(
+            "imperfections.tilt",
+            m.tilt,
+            m.tilt.abs() <= 0.2,
+            "a tilt error within ±0.2 rad",
+        )?;
         self.validate_placement(c)?;
         if !m.is_ideal() && !self.voltage_driven() {
             let ok = m.gain == [1.0, 1.0]
