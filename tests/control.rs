@@ -741,3 +741,81 @@ fn the_robustness_table_has_a_row_per_plant_error() {
     }
     std::fs::remove_dir_all(&out).ok();
 }
+
+/// `erfc(x)` for x ≥ 0 (Numerical Recipes' Chebyshev fit, fractional error
+/// below 1.2e-7: ample for a 25 % test).
+fn erfc(x: f64) -> f64 {
+    let t = 1.0 / (1.0 + 0.5 * x);
+    let p = -x * x - 1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398
+                                + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    t * p.exp()
+}
+
+/// The hold's hunting when the dead band is near the sensor's noise floor,
+/// against a renewal model of the hold. Holding, each sample exits with
+/// probability `p = P(|n| > δ) = erfc(δ/(σ√2))` (the error itself ≈ 0
+/// against the noise; the ADC's 1.5 nm quantum adds q²/12, 2 % of σ² here),
+/// so a hold lasts `1/p` samples. Scanning, the hold returns after
+/// `hold_samples = N` consecutive samples inside the window `w` (= δ, the
+/// default): `(1 − s^N)/(p s^N)` samples on average, `s = 1 − p`. The
+/// fraction of time held is then `s^N`, and one hunting cycle lasts
+/// `1/(p s^N)` samples. On the lab stage at σ = 3 nm against the 5 nm band
+/// (1 s of hold): predicted 0.134 held, episodes of 0.52 ms, a cycle of
+/// 3.9 ms; measured (seeds 1–3) 0.12–0.14, 0.51–0.59 ms, 4.2–4.8 ms. Tested
+/// within 25 %.
+#[test]
+fn the_hold_hunts_as_its_renewal_model_predicts() {
+    let sigma = 3e-9;
+    let plan = common::plan(
+        "lab/stage.toml",
+        &[
+            "instrument.sensor.noise=3e-9",
+            "control.duration=1.0",
+            "control.seed=1",
+        ],
+    );
+    let (r, rec) = position_job(&plan, 20e-6, 5e-9, 1, LoopEngine::Rom, &|_| {}).unwrap();
+    let s = &r.settings;
+    assert_eq!(s.dead_band, s.window);
+    let h = s.sample_time;
+    let p = erfc(s.dead_band / (sigma * std::f64::consts::SQRT_2));
+    let held = (1.0 - p).powi(s.hold_samples as i32);
+    let (episode, cycle) = (h / p, h / (p * held));
+    // The record after the first hold.
+    let first = rec
+        .cycles
+        .iter()
+        .position(|c| c.mode == Mode::Hold)
+        .unwrap();
+    let after = &rec.cycles[first..];
+    let total: f64 = after.iter().map(|c| c.duration).sum();
+    let holding: f64 = after
+        .iter()
+        .filter(|c| c.mode == Mode::Hold)
+        .map(|c| c.duration)
+        .sum();
+    let starts: Vec<f64> = after
+        .windows(2)
+        .filter(|w| w[1].mode == Mode::Hold && w[0].mode != Mode::Hold)
+        .map(|w| w[1].time)
+        .collect();
+    assert!(starts.len() > 100, "{} hunting cycles", starts.len());
+    let measured_cycle = (starts[starts.len() - 1] - starts[0]) / (starts.len() - 1) as f64;
+    let measured_episode = holding / (starts.len() + 1) as f64;
+    for (what, measured, predicted) in [
+        ("held fraction", holding / total, held),
+        ("hold episode", measured_episode, episode),
+        ("hunting cycle", measured_cycle, cycle),
+    ] {
+        assert!(
+            (measured / predicted - 1.0).abs() < 0.25,
+            "{what}: measured {measured:e}, predicted {predicted:e}"
+        );
+    }
+}
