@@ -353,6 +353,15 @@ impl TipDrives {
         world: &World,
         mut speeds: Vec<f64>,
     ) -> Vec<f64> {
+        if !self.held() {
+            // Stepping (open-loop runs always): nothing held, nothing to
+            // allocate in the step.
+            if self.holding {
+                self.internal.iter_mut().for_each(|l| *l = 0.0);
+                self.holding = false;
+            }
+            return speeds;
+        }
         let group_of = |a: usize| -> Option<usize> {
             let d = setup.actuators[a].dynamics.as_ref()?;
             self.group_signals.iter().position(|&s| s == d.signal)
@@ -368,7 +377,7 @@ impl TipDrives {
         groups.sort_unstable();
         groups.dedup();
         self.holding = false;
-        if groups.len() < 2 || !self.held() {
+        if groups.len() < 2 {
             self.internal.iter_mut().for_each(|l| *l = 0.0);
             return speeds;
         }
