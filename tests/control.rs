@@ -376,9 +376,9 @@ fn mode_switches_are_bumpless() {
 /// The same controller over the 3-D engine (Rapier, the legs
 /// co-simulated): velocity control of the voltage tripod at 15 mm/s, the
 /// engine driven cycle by cycle by the loop's voltages. The mean over
-/// cycles 100–150 is within 2 % of the command (measured: −0.10 %; the
-/// 3-D tripod's per-cycle v̄ spreads ±20 % about it at this amplitude, so
-/// a 50-cycle mean carries a few tenths of a per cent).
+/// cycles 100–150 is within 2 % of the command (measured: +0.003 %; 2 %
+/// because the engine's step error against the ROM is a few tenths of a
+/// per cent, and the map, feedforward and gains are the ROM's).
 #[test]
 fn velocity_control_holds_15_mm_s_on_the_3d_engine() {
     let plan = common::plan(
