@@ -544,7 +544,8 @@ impl TipDrives {
                         touching.iter().map(|&i| world.driven[i].actuator).collect();
                     actuators.dedup();
                     let internal: f64 = actuators.iter().map(|&a| self.internal[a]).sum();
-                    force.share + on_tip_sign * internal
+                    force.unshared * stuck_share(world, tracker, samples, &touching)
+                        + on_tip_sign * internal
                 } else {
                     force.measured
                 };
@@ -686,14 +687,14 @@ fn axis_velocities(world: &World, samples: &[ContactSample], a: usize) -> [f64; 
 /// - `measured`: the momentum balance less every other driven contact's
 ///   force, kinetic where it slips and as the solver left it where it
 ///   sticks;
-/// - `share`: the balance less the slipping contacts' kinetic friction,
-///   as the group's share among the actuators that stick (the load
-///   [`tip_forces`] feeds the tips).
+/// - `unshared`: the balance less the slipping contacts' kinetic friction,
+///   the load all sticking actuators share; [`stuck_share`] is this
+///   group's part of it (the load [`tip_forces`] feeds the tips).
 ///
 /// With one sticking group (the tripod's legs on one signal) the two are
 /// the same number. With several, how the solver splits the load between
 /// rigid contacts is arbitrary: `measured` sees the fight of tips that
-/// part (how a group breaks away while stepping), `share` plus the
+/// part (how a group breaks away while stepping), the share plus the
 /// constraint force of [`TipDrives::hold_together`] is the load of tips
 /// held together.
 fn group_force(
@@ -710,8 +711,6 @@ fn group_force(
     let mut others = 0.0;
     let mut slipping = 0.0;
     let mut sign = 1.0;
-    let mut mine: Vec<usize> = Vec::new();
-    let mut stuck_others: Vec<usize> = Vec::new();
     for (i, d) in world.driven.iter().enumerate() {
         let f = contact_force(setup, world, tracker, samples, i, axis);
         let on_body = if d.body == world.moving {
@@ -723,22 +722,16 @@ fn group_force(
         };
         if group.contains(&i) {
             sign = if d.body == world.moving { 1.0 } else { -1.0 };
-            if !mine.contains(&d.actuator) {
-                mine.push(d.actuator);
-            }
         } else {
             others += on_body;
             if !tracker.sticks(i) {
                 slipping += on_body;
-            } else if samples[i].touching && !stuck_others.contains(&d.actuator) {
-                stuck_others.push(d.actuator);
             }
         }
     }
-    let share = mine.len() as f64 / (mine.len() + stuck_others.len()) as f64;
     GroupForce {
         measured: total - others,
-        share: (total - slipping) * share,
+        unshared: total - slipping,
         sign,
     }
 }
@@ -746,8 +739,30 @@ fn group_force(
 /// What [`group_force`] finds.
 struct GroupForce {
     measured: f64,
-    share: f64,
+    unshared: f64,
     sign: f64,
+}
+
+/// The part of the sticking load that the contacts `group` carry: their
+/// actuators over all the touching actuators that stick ([`group_force`]).
+fn stuck_share(
+    world: &World,
+    tracker: &ContactTracker,
+    samples: &[ContactSample],
+    group: &[usize],
+) -> f64 {
+    let mut mine: Vec<usize> = Vec::new();
+    let mut all: Vec<usize> = Vec::new();
+    for (i, d) in world.driven.iter().enumerate() {
+        let counts = group.contains(&i) || (samples[i].touching && tracker.sticks(i));
+        if counts && !all.contains(&d.actuator) {
+            all.push(d.actuator);
+        }
+        if group.contains(&i) && !mine.contains(&d.actuator) {
+            mine.push(d.actuator);
+        }
+    }
+    mine.len() as f64 / all.len() as f64
 }
 
 /// Friction force on driven contact `i`'s tip body along `axis`, N: the
